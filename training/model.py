@@ -50,49 +50,176 @@ def default_rest_directions() -> torch.Tensor:
     return (ours / ours.norm(dim=1, keepdim=True)).float()
 
 
-def _normalize(v: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
-    return v / torch.sqrt((v * v).sum(-1, keepdim=True) + eps)
+def _depth(joint: int) -> int:
+    return 0 if PARENTS[joint] < 0 else 1 + _depth(PARENTS[joint])
+
+
+# Joints grouped by tree depth. Every parent of a depth-d joint has depth d-1, so forward and inverse kinematics
+# run one depth at a time with all of that depth's joints in one batched op: the exported graph has a few hundred
+# nodes instead of a couple of thousand, which is what sets the streaming cost at batch 1 (ONNX Runtime's time per
+# node, not arithmetic).
+def _kind(joint: int) -> int:
+    """0: one child (aimed by a swing), 1: several children (a frame), 2: a leaf (inherits its parent's rotation)."""
+    return 1 if joint in MULTI_CHILD_FRAMES else (0 if CHILDREN[joint] else 2)
+
+
+# Within a level, joints are ordered by kind so that each kind's rotations are one contiguous block.
+LEVELS = [sorted((j for j in range(JOINTS) if _depth(j) == d), key=lambda j: (_kind(j), j))
+          for d in range(max(_depth(j) for j in range(JOINTS)) + 1)]
+# Position of each joint inside its level's list.
+_SLOT = {j: level.index(j) for level in LEVELS for j in level}
+# For each level, the slot of every joint's parent inside the previous level.
+_PARENT_SLOTS = [[_SLOT[PARENTS[j]] for j in level] if d else [] for d, level in enumerate(LEVELS)]
+# Level-concatenated order back to joint order.
+_JOINT_ORDER = [[j for level in LEVELS for j in level].index(k) for k in range(JOINTS)]
+
+
+def _skew_basis() -> torch.Tensor:
+    """E [3, 9] with skew(v).flatten() = v @ E, skew(v) @ u = v x u."""
+    basis = torch.zeros(3, 3, 3)
+    for k, (i, j) in enumerate([(2, 1), (0, 2), (1, 0)]):
+        basis[k, i, j] = 1.0
+        basis[k, j, i] = -1.0
+    return basis.reshape(3, 9)
+
+
+_SKEW = _skew_basis()
+
+
+def _quaternion_basis() -> torch.Tensor:
+    """Q [16, 9]: the rotation matrix of a unit quaternion q = (w, x, y, z) is (q q^T).flatten() @ Q, using
+    w^2 + x^2 + y^2 + z^2 = 1 for the diagonal."""
+    w, x, y, z = range(4)
+    entries = [
+        {(w, w): 1, (x, x): 1, (y, y): -1, (z, z): -1}, {(x, y): 2, (w, z): -2}, {(x, z): 2, (w, y): 2},
+        {(x, y): 2, (w, z): 2}, {(w, w): 1, (x, x): -1, (y, y): 1, (z, z): -1}, {(y, z): 2, (w, x): -2},
+        {(x, z): 2, (w, y): -2}, {(y, z): 2, (w, x): 2}, {(w, w): 1, (x, x): -1, (y, y): -1, (z, z): 1},
+    ]
+    basis = torch.zeros(16, 9)
+    for entry, terms in enumerate(entries):
+        for (a, b), weight in terms.items():
+            basis[4 * a + b, entry] = weight
+    return basis
+
+
+_QUATERNION = _quaternion_basis()
+
+# Lower-triangular Cholesky factor from its 6 entries (diagonal 0..2, then (1,0), (2,0), (2,1)): L.flatten() = e @ C.
+_CHOLESKY = torch.zeros(6, 9)
+for _entry, _at in enumerate([0, 4, 8, 3, 6, 7]):
+    _CHOLESKY[_entry, _at] = 1.0
+
+
+# Kinematics work in a components-first layout: a vector is [3, *S] and a matrix [3, 3, *S], with S the batch
+# axes (joints last). ONNX Runtime multiplies thousands of separate 3x3 blocks one tiny GEMM at a time (~100 us for a
+# window's 744 at batch 1); with the components first, the same product is one broadcast multiply and one sum over
+# long contiguous rows (~10 us). The public functions below take and return the usual [..., 3] / [..., 3, 3] layout.
+
+def to_components(v: torch.Tensor) -> torch.Tensor:
+    """[..., 3] -> [3, ...]. (Explicit permutations: the ONNX exporter writes movedim's negative axes as is.)"""
+    n = v.dim()
+    return v.permute([n - 1] + list(range(n - 1)))
+
+
+def matrices_to_components(m: torch.Tensor) -> torch.Tensor:
+    """[..., 3, 3] -> [3, 3, ...]."""
+    n = m.dim()
+    return m.permute([n - 2, n - 1] + list(range(n - 2)))
+
+
+def from_components(v: torch.Tensor) -> torch.Tensor:
+    return v.permute(list(range(1, v.dim())) + [0])
+
+
+def matrices_from_components(m: torch.Tensor) -> torch.Tensor:
+    return m.permute(list(range(2, m.dim())) + [0, 1])
+
+
+def _take(x: torch.Tensor, slots: list[int]) -> torch.Tensor:
+    """x[..., slots] along the joint (last) axis; no op at all when that is the whole axis in order."""
+    return x if slots == list(range(x.shape[-1])) else x[..., slots]
+
+
+def mm3(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Matrix product, components first: [3, 3, *S] x [3, 3, *S] (broadcasting over S)."""
+    return (a.unsqueeze(2) * b.unsqueeze(0)).sum(1)
+
+
+def mv3(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Matrix times vector, components first: [3, 3, *S] x [3, *S] -> [3, *S]."""
+    return (a * v.unsqueeze(0)).sum(1)
+
+
+def transpose3(a: torch.Tensor) -> torch.Tensor:
+    return a.transpose(0, 1)
+
+
+def _linear_map(basis: torch.Tensor, v: torch.Tensor, rows: int) -> torch.Tensor:
+    """Components-first [k, *S] through a constant [k, 9] basis -> [3, 3, *S] (one GEMM over all of S)."""
+    return (basis.T.to(v) @ v.reshape(v.shape[0], -1)).reshape((rows, 3) + v.shape[1:])
+
+
+def rotate_rows(points: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
+    """points [B, ..., 3] as row vectors times one matrix per window, rotation [B, 3, 3] (or [B, 1, 1, 3, 3]): a
+    single batched MatMul over all of a window's points."""
+    batch = points.shape[0]
+    return (points.reshape(batch, -1, 3) @ rotation.reshape(batch, 3, 3)).reshape(points.shape)
+
+
+def skew(v: torch.Tensor) -> torch.Tensor:
+    """Components first: [3, *S] -> [3, 3, *S] cross-product matrix."""
+    return _linear_map(_SKEW, v, 3)
+
+
+def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return mv3(skew(a), b)
+
+
+def _normalize(v: torch.Tensor, eps: float = 1e-8, dim: int = -1) -> torch.Tensor:
+    return v / torch.sqrt((v * v).sum(dim, keepdim=True) + eps)
+
+
+def _unit(v: torch.Tensor) -> torch.Tensor:
+    """Components first."""
+    return _normalize(v, dim=0)
+
+
+def _frame(up_dir: torch.Tensor, left_dir: torch.Tensor, right_dir: torch.Tensor) -> torch.Tensor:
+    """Components first: frame_from_children."""
+    up = _unit(up_dir)
+    lateral = left_dir - right_dir
+    left = _unit(lateral - (lateral * up).sum(0, keepdim=True) * up)
+    forward = cross(left, up)
+    return torch.stack([forward, left, up], dim=1)
 
 
 def frame_from_children(up_dir: torch.Tensor, left_dir: torch.Tensor, right_dir: torch.Tensor) -> torch.Tensor:
     """Orthonormal frame [forward, left, up] as matrix columns from a primary 'up' child and a left/right pair."""
-    up = _normalize(up_dir)
-    lateral = left_dir - right_dir
-    left = _normalize(lateral - (lateral * up).sum(-1, keepdim=True) * up)
-    forward = torch.cross(left, up, dim=-1)
-    return torch.stack([forward, left, up], dim=-1)
+    return matrices_from_components(_frame(*(to_components(d) for d in (up_dir, left_dir, right_dir))))
+
+
+def _swing(from_dir: torch.Tensor, to_dir: torch.Tensor) -> torch.Tensor:
+    """Components first: smallest rotation taking unit `from_dir` onto unit `to_dir` (Rodrigues). Degenerates only
+    at 180 degrees, which the clamp turns into a bounded, non-orthonormal matrix instead of a NaN."""
+    vx = skew(cross(from_dir, to_dir))
+    scale = 1.0 / torch.clamp(1.0 + (from_dir * to_dir).sum(0), min=1e-2)
+    eye = torch.eye(3, dtype=vx.dtype, device=vx.device).reshape((3, 3) + (1,) * (vx.dim() - 2))
+    return eye + vx + mm3(vx, vx) * scale
 
 
 def swing(from_dir: torch.Tensor, to_dir: torch.Tensor) -> torch.Tensor:
-    """Smallest rotation taking unit `from_dir` onto unit `to_dir` (Rodrigues). Degenerates only at 180 degrees,
-    which the clamp turns into a bounded, non-orthonormal matrix instead of a NaN."""
-    v = torch.cross(from_dir, to_dir, dim=-1)
-    c = (from_dir * to_dir).sum(-1)
-    zero = torch.zeros_like(c)
-    vx = torch.stack(
-        [
-            torch.stack([zero, -v[..., 2], v[..., 1]], -1),
-            torch.stack([v[..., 2], zero, -v[..., 0]], -1),
-            torch.stack([-v[..., 1], v[..., 0], zero], -1),
-        ],
-        -2,
-    )
-    eye = torch.eye(3, dtype=v.dtype, device=v.device).expand(vx.shape)
-    scale = (1.0 / torch.clamp(1.0 + c, min=1e-2))[..., None, None]
-    return eye + vx + vx @ vx * scale
+    return matrices_from_components(_swing(to_components(from_dir), to_components(to_dir)))
+
+
+def _quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
+    """Components first: unit quaternion [4, *S] (w, x, y, z) -> [3, 3, *S]."""
+    outer = (q.unsqueeze(1) * q.unsqueeze(0)).reshape((16,) + q.shape[1:])
+    return _linear_map(_QUATERNION, outer, 3)
 
 
 def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
     """Unit quaternion (w, x, y, z), Hamilton convention, to rotation matrix."""
-    w, x, y, z = q.unbind(-1)
-    return torch.stack(
-        [
-            torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            torch.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            torch.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
+    return matrices_from_components(_quaternion_matrix(to_components(q)))
 
 
 def bone_vectors(joints: torch.Tensor) -> torch.Tensor:
@@ -100,54 +227,79 @@ def bone_vectors(joints: torch.Tensor) -> torch.Tensor:
     return joints[..., 1:, :] - joints[..., PARENTS[1:], :]
 
 
+def _rest_of(rest: torch.Tensor, joints: list[int], like: torch.Tensor) -> torch.Tensor:
+    """Rest directions [24, 3] of `joints`, components first and shaped to broadcast against `like` [3, *S, n]."""
+    return rest[joints].T.reshape((3,) + (1,) * (like.dim() - 2) + (len(joints),))
+
+
+def _place(level: int, parent_positions, parent_rotations, rest, lengths):
+    """Components first: positions [3, *S, n] of the joints of `level` from their parents' (previous level)
+    positions and global rotations: p[j] = p[parent] + R_global[parent] rest[j] length[j]; lengths [*S', 23]."""
+    slots, joints = _PARENT_SLOTS[level], LEVELS[level]
+    parents = _take(parent_positions, slots)
+    offsets = mv3(_take(parent_rotations, slots), _rest_of(rest, joints, parents))
+    return parents + offsets * lengths[..., [j - 1 for j in joints]]
+
+
+def _inverse_kinematics(joints: torch.Tensor, rest: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """Components first: joints [3, *S, 24] -> global rotations [3, 3, *S, 24] (see global_rotations_from_positions)."""
+    positions = joints[..., :1]
+    rotations_by_level = []
+    rotations = None
+    for level, members in enumerate(LEVELS):
+        blocks = []  # in the level's order: one-child joints, then several-children joints, then leaves
+        single = [j for j in members if _kind(j) == 0]
+        if single:
+            slots = [_SLOT[j] for j in single]
+            children = [CHILDREN[j][0] for j in single]
+            parent_rotations = _take(rotations, [_PARENT_SLOTS[level][s] for s in slots])
+            origins = _take(positions, slots)
+            predicted = mv3(parent_rotations, _rest_of(rest, children, origins))
+            aim = _unit(joints[..., children] - origins)
+            blocks.append(mm3(_swing(_unit(predicted), aim), parent_rotations))
+        for j in (j for j in members if _kind(j) == 1):
+            origin = positions[..., _SLOT[j] : _SLOT[j] + 1]
+            children = MULTI_CHILD_FRAMES[j]
+            observed = _frame(*(_unit(joints[..., c : c + 1] - origin) for c in children))
+            at_rest = _frame(*(_rest_of(rest, [c], origin) for c in children))
+            blocks.append(mm3(observed, transpose3(at_rest)))
+        leaves = [j for j in members if _kind(j) == 2]
+        if leaves:
+            blocks.append(_take(rotations, [_PARENT_SLOTS[level][_SLOT[j]] for j in leaves]))
+        rotations = torch.cat(blocks, dim=-1) if len(blocks) > 1 else blocks[0]
+        rotations_by_level.append(rotations)
+        if level + 1 < len(LEVELS):
+            positions = _place(level + 1, positions, rotations, rest, lengths)
+    return torch.cat(rotations_by_level, dim=-1)[..., _JOINT_ORDER]
+
+
 def global_rotations_from_positions(joints: torch.Tensor, rest: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
     """Closed-form inverse kinematics towards target joints [..., 24, 3] with bone `lengths` [..., 23]: walking
     root-outward, each bone is aimed from the *reconstructed* parent position at the target child (follow-the-target),
     so FK with these rotations stays close to every target instead of accumulating each bone's error down the chain.
     Single-child joints get the least-twisted (swing) rotation; the pelvis and spine3 match the frame spanned by their
-    children. Leaves inherit their parent's rotation."""
-    rotations: list[torch.Tensor | None] = [None] * JOINTS
-    positions: list[torch.Tensor | None] = [None] * JOINTS
-    positions[0] = joints[..., 0, :]
+    children. Leaves inherit their parent's rotation. Returns [..., 24, 3, 3]."""
+    return matrices_from_components(_inverse_kinematics(to_components(joints), rest, lengths))
 
-    def aim(parent: int, child: int) -> torch.Tensor:
-        return _normalize(joints[..., child, :] - positions[parent])
 
-    def place(joint: int) -> None:
-        parent = PARENTS[joint]
-        offset = (rotations[parent] @ rest[joint].unsqueeze(-1)).squeeze(-1) * lengths[..., joint - 1 : joint]
-        positions[joint] = positions[parent] + offset
-
-    for j in range(JOINTS):
-        if j in MULTI_CHILD_FRAMES:
-            up_c, left_c, right_c = MULTI_CHILD_FRAMES[j]
-            observed = frame_from_children(aim(j, up_c), aim(j, left_c), aim(j, right_c))
-            at_rest = frame_from_children(rest[up_c], rest[left_c], rest[right_c])
-            rotations[j] = observed @ at_rest.transpose(-1, -2)
-        elif CHILDREN[j]:
-            child = CHILDREN[j][0]
-            parent_rotation = rotations[PARENTS[j]]
-            predicted = (parent_rotation @ rest[child].unsqueeze(-1)).squeeze(-1)
-            rotations[j] = swing(_normalize(predicted), aim(j, child)) @ parent_rotation
-        else:
-            rotations[j] = rotations[PARENTS[j]]
-        for child in CHILDREN[j]:
-            place(child)
-    return torch.stack(rotations, dim=-3)  # [..., 24, 3, 3]
+def _forward_kinematics(root: torch.Tensor, local: torch.Tensor, lengths: torch.Tensor, rest: torch.Tensor):
+    """Components first: root [3, *S], local [3, 3, *S, 24] -> joints [3, *S, 24], one tree depth at a time."""
+    rotations = local[..., :1]
+    positions = root.unsqueeze(-1)
+    positions_by_level = [positions]
+    for level in range(1, len(LEVELS)):
+        positions = _place(level, positions, rotations, rest, lengths)
+        positions_by_level.append(positions)
+        if level + 1 < len(LEVELS):
+            rotations = mm3(_take(rotations, _PARENT_SLOTS[level]), local[..., LEVELS[level]])
+    return torch.cat(positions_by_level, dim=-1)[..., _JOINT_ORDER]
 
 
 def forward_kinematics(root: torch.Tensor, local: torch.Tensor, lengths: torch.Tensor, rest: torch.Tensor):
     """root [..., 3], local rotations [..., 24, 3, 3] (joint 0: root orientation), lengths [..., 23] ->
     joints [..., 24, 3]. p[j] = p[parent] + R_global[parent] rest[j] length[j]."""
-    global_rot: list[torch.Tensor] = [local[..., 0, :, :]]
-    positions = [root]
-    for j in range(1, JOINTS):
-        parent = PARENTS[j]
-        parent_rot = global_rot[parent]
-        offset = (parent_rot @ rest[j].unsqueeze(-1)).squeeze(-1) * lengths[..., j - 1 : j]
-        positions.append(positions[parent] + offset)
-        global_rot.append(parent_rot @ local[..., j, :, :])
-    return torch.stack(positions, dim=-2)
+    joints = _forward_kinematics(to_components(root), matrices_to_components(local), lengths, rest)
+    return from_components(joints)
 
 
 def sinusoidal_encoding(length: int, dim: int) -> torch.Tensor:
@@ -170,9 +322,12 @@ class Attention(nn.Module):
         self.out = nn.Linear(dim, dim)
 
     def forward(self, x: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
-        batch, length, dim = x.shape
+        """x [1 or B, T, dim] attends to memory [B, S, dim]. A batch-1 `x` broadcasts: the decoder's first queries
+        are the same for every window, so their projection is a constant of the exported graph."""
+        length, dim = x.shape[1], x.shape[2]
+        batch = memory.shape[0]
         head_dim = dim // self.heads
-        q = self.query(x).reshape(batch, length, self.heads, head_dim).transpose(1, 2)
+        q = self.query(x).reshape(x.shape[0], length, self.heads, head_dim).transpose(1, 2)
         kv = self.key_value(memory).reshape(batch, memory.shape[1], 2, self.heads, head_dim)
         k = kv[:, :, 0].transpose(1, 2)
         v = kv[:, :, 1].transpose(1, 2)
@@ -202,6 +357,7 @@ class DecoderLayer(nn.Module):
         self.ff = nn.Sequential(nn.Linear(dim, ff), nn.GELU(), nn.Linear(ff, dim))
 
     def forward(self, x, memory):
+        """x [1 or B, T, dim] (batch 1: the same queries for every window), memory [B, S, dim]."""
         h = self.norm1(x)
         x = x + self.self_attention(h, h)
         x = x + self.cross_attention(self.norm2(x), memory)
@@ -248,7 +404,7 @@ class Hpstm(nn.Module):
 
     def canonicalise(self, noisy: torch.Tensor) -> torch.Tensor:
         centre, rotation = self.canonical_frame(noisy)
-        return ((noisy - centre).unsqueeze(-2) @ rotation.transpose(-1, -2)).squeeze(-2)
+        return rotate_rows(noisy - centre, rotation.transpose(-1, -2))
 
     @torch.no_grad()
     def set_initial_regression(self, noisy: torch.Tensor, clean: torch.Tensor, ridge: float = 1e-3) -> None:
@@ -256,8 +412,8 @@ class Hpstm(nn.Module):
         clean windows (same centring and heading), then its best rank-r approximation (reduced-rank regression:
         project onto the top principal directions of the fitted values)."""
         centre, rotation = self.canonical_frame(noisy)
-        x = ((noisy - centre).unsqueeze(-2) @ rotation.transpose(-1, -2)).squeeze(-2).reshape(len(noisy), -1)
-        y = ((clean - centre).unsqueeze(-2) @ rotation.transpose(-1, -2)).squeeze(-2).reshape(len(noisy), -1)
+        x = rotate_rows(noisy - centre, rotation.transpose(-1, -2)).reshape(len(noisy), -1)
+        y = rotate_rows(clean - centre, rotation.transpose(-1, -2)).reshape(len(noisy), -1)
         x, y = x.double(), y.double()
         mean_x, mean_y = x.mean(0), y.mean(0)
         xc, yc = x - mean_x, y - mean_y
@@ -296,14 +452,16 @@ class Hpstm(nn.Module):
         cholesky [B,T,24,3,3] canonical frame, m, bone lengths [B,23] m)."""
         batch = noisy.shape[0]
         centre, rotation = self.canonical_frame(noisy)
-        x = ((noisy - centre).unsqueeze(-2) @ rotation.transpose(-1, -2)).squeeze(-2)
+        x = rotate_rows(noisy - centre, rotation.transpose(-1, -2))
         initial = self.initial_estimate(x)
 
         tokens = torch.cat([x, x - initial], dim=-1).reshape(batch, self.window, 2 * JOINTS * 3)
         h = self.embed(tokens) + self.encoding
         for layer in self.encoder:
             h = layer(h)
-        q = (self.queries + self.encoding).unsqueeze(0).expand(batch, -1, -1)
+        # Not expanded to the batch: until the first cross-attention the decoder only sees its own (learned)
+        # queries, so that part folds into constants of the exported graph.
+        q = (self.queries + self.encoding).unsqueeze(0)
         for layer in self.decoder:
             q = layer(q, h)
         q = self.final_norm(q)
@@ -312,35 +470,30 @@ class Hpstm(nn.Module):
         rotation_correction = pose[..., : JOINTS * 3].reshape(batch, self.window, JOINTS, 3)
         root_offset = pose[..., JOINTS * 3 :]
         correction_q = torch.cat([torch.ones_like(rotation_correction[..., :1]), rotation_correction], -1)
-        correction = quaternion_to_matrix(_normalize(correction_q))
+        # Kinematics components first (see mm3): [3, 3, B, T, 24] matrices, [3, B, T, 24] positions.
+        correction = _quaternion_matrix(to_components(_normalize(correction_q)))
 
         rest = self.rest
         initial_lengths = bone_vectors(initial).norm(dim=-1).mean(dim=1)  # [B, 23], one per window
         lengths = initial_lengths * torch.exp(self.length_head(q.mean(dim=1)))
-        global_initial = global_rotations_from_positions(initial, rest, lengths.unsqueeze(1))
-        parent_initial = global_initial[:, :, [max(p, 0) for p in PARENTS]]
+        global_initial = _inverse_kinematics(to_components(initial), rest, lengths.unsqueeze(1))
+        parent_initial = global_initial[..., [max(p, 0) for p in PARENTS]]
         local_initial = torch.cat(
-            [global_initial[:, :, :1], parent_initial[:, :, 1:].transpose(-1, -2) @ global_initial[:, :, 1:]], dim=2
+            [global_initial[..., :1], mm3(transpose3(parent_initial[..., 1:]), global_initial[..., 1:])], dim=-1
         )
-        local = local_initial @ correction
-        joints = forward_kinematics(initial[:, :, 0] + root_offset, local, lengths.unsqueeze(1), rest)
+        local = mm3(local_initial, correction)
+        root = to_components(initial[:, :, 0] + root_offset)
+        joints = from_components(_forward_kinematics(root, local, lengths.unsqueeze(1), rest))
 
         raw = self.covariance_head(q).reshape(batch, self.window, JOINTS, 6)
-        diagonal = F.softplus(raw[..., :3]) + 1e-6
-        zero = torch.zeros_like(raw[..., 0])
-        cholesky_cm = torch.stack(
-            [
-                torch.stack([diagonal[..., 0], zero, zero], -1),
-                torch.stack([raw[..., 3], diagonal[..., 1], zero], -1),
-                torch.stack([raw[..., 4], raw[..., 5], diagonal[..., 2]], -1),
-            ],
-            -2,
-        )
-        cholesky = cholesky_cm * 0.01
-        covariance_canonical = cholesky @ cholesky.transpose(-1, -2)
-        covariance = rotation.transpose(-1, -2) @ covariance_canonical @ rotation
+        entries = torch.cat([F.softplus(raw[..., :3]) + 1e-6, raw[..., 3:]], -1)
+        cholesky = _linear_map(_CHOLESKY, to_components(entries), 3) * 0.01  # centimetres -> metres
+        covariance_canonical = mm3(cholesky, transpose3(cholesky))
+        turn = matrices_to_components(rotation)  # [3, 3, B, 1, 1]
+        covariance = matrices_from_components(mm3(mm3(transpose3(turn), covariance_canonical), turn))
+        cholesky = matrices_from_components(cholesky)
 
-        joints_body = (joints.unsqueeze(-2) @ rotation).squeeze(-2) + centre
+        joints_body = rotate_rows(joints, rotation) + centre
         return joints_body, covariance, cholesky, lengths
 
 
