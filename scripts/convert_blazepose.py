@@ -82,6 +82,26 @@ def to_onnx(src, dst):
     )
 
 
+# The landmark model's outputs we use: landmarks, pose flag, heatmap, world landmarks. Its fifth output, Identity_2,
+# is the 256x256 segmentation mask: its decoder runs at full resolution and is ~45% of the model's time on a CPU,
+# for a mask nothing here reads, so the converted model ends at the four outputs.
+LANDMARK_OUTPUTS = ["Identity", "Identity_1", "Identity_3", "Identity_4"]
+
+
+def drop_segmentation(path):
+    import onnx
+    import onnx.utils
+
+    model = onnx.load(path)
+    names = [o.name for o in model.graph.output]
+    if not set(LANDMARK_OUTPUTS) <= set(names):
+        raise SystemExit(f"{path}: expected outputs {LANDMARK_OUTPUTS}, found {names}")
+    inputs = [i.name for i in model.graph.input]
+    pruned = onnx.utils.Extractor(model).extract_model(inputs, LANDMARK_OUTPUTS)
+    onnx.save(pruned, path)
+    print(f"kept outputs {LANDMARK_OUTPUTS} of {names}: {len(model.graph.node)} -> {len(pruned.graph.node)} nodes")
+
+
 def main():
     if len(sys.argv) != 4:
         raise SystemExit(__doc__)
@@ -92,6 +112,7 @@ def main():
         densify(detector, dense)
         to_onnx(dense, os.path.join(out_dir, "pose_detection.onnx"))
     to_onnx(landmark, os.path.join(out_dir, "pose_landmark_full.onnx"))
+    drop_segmentation(os.path.join(out_dir, "pose_landmark_full.onnx"))
 
 
 if __name__ == "__main__":
