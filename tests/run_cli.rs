@@ -305,3 +305,81 @@ fn ctrl_c_during_a_real_run_stops_the_arm_and_returns_home() {
     assert!(after[0].contains("G0 X200 Y0 Z150"), "{after:?}");
     assert!(after[1].ends_with("G2203"), "{after:?}");
 }
+
+/// The test photos of scripts/setup, or `None` (skipped loudly) without them or the BlazePose models.
+fn test_photos() -> Option<std::path::PathBuf> {
+    let photos = Path::new(env!("CARGO_MANIFEST_DIR")).join(".cache/images");
+    if !photos.join("astronaut.png").exists()
+        || esfp::native::model_file("pose_landmark_full.onnx").is_err()
+    {
+        eprintln!("SKIPPED: the test photos or the BlazePose models are missing (run scripts/setup)");
+        return None;
+    }
+    Some(photos)
+}
+
+#[test]
+fn run_real_from_images_estimates_first_then_sends_what_the_offline_run_sends() {
+    let Some(photos) = test_photos() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let config = quick_config(dir.path());
+    let offline_log = dir.path().join("offline.gcode");
+    let offline = esfp()
+        .args(["run", "--quiet", "--images"])
+        .arg(&photos)
+        .arg("--config")
+        .arg(&config)
+        .arg("--log")
+        .arg(&offline_log)
+        .output()
+        .unwrap();
+    assert!(
+        offline.status.success(),
+        "{}",
+        String::from_utf8_lossy(&offline.stderr)
+    );
+
+    let emulate = Emulate::start();
+    let real_log = dir.path().join("real.gcode");
+    let summary_path = dir.path().join("real.json");
+    let real = esfp()
+        .args(["run", "--quiet", "--images"])
+        .arg(&photos)
+        .arg("--config")
+        .arg(&config)
+        .args(["--real", &emulate.path, "--log"])
+        .arg(&real_log)
+        .arg("--json")
+        .arg(&summary_path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&real.stderr);
+    assert!(real.status.success(), "{stderr}");
+    assert!(stderr.contains("now following them on"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    assert_eq!(summary["device"], format!("serial {}", emulate.path));
+    assert_eq!(summary["frames_with_pose"], 2);
+    assert_eq!(summary["rejected_e22"], 0);
+    assert_eq!(summary["stop"]["returned_home"], true);
+    let (real_lines, offline_lines) = (gcode_lines(&real_log), gcode_lines(&offline_log));
+    assert!(real_lines.iter().any(|l| l.contains("G0")), "{real_lines:?}");
+    if summary["ticks_skipped"] == 0 {
+        assert_eq!(real_lines, offline_lines);
+    } else {
+        eprintln!("NOTE: wall-clock ticks were skipped under load; not comparing the streams");
+    }
+}
+
+#[test]
+fn real_with_a_camera_is_refused_before_anything_opens() {
+    let output = esfp()
+        .args(["run", "--camera", "0", "--real", "/dev/esfp-no-such-port"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("--real with --camera is not supported"), "{stderr}");
+}

@@ -7,7 +7,7 @@
 //! Exit codes: 0 when the motion was streamed to the end; 1 when the input or a device failed (the message says
 //! which, and a safe stop was attempted), or the run was interrupted with Ctrl-C (after the safe stop).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context;
@@ -160,32 +160,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let config = load_config(&args)?;
     let motion = Motion::from_joints_file(&joints)?;
     let log_path = args.log.clone().unwrap_or_else(|| default_log_path(&args));
-    if let Some(parent) = log_path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)
-            .with_context(|| super::exit::OutputPath(parent.to_path_buf()))?;
-    }
-    let recorder = RecorderSink::create(&log_path)?;
-    let twin = twin_sink().context("the MuJoCo twin could not be built")?;
-    install_interrupt_handler();
-
-    let mut session = match &args.real {
-        Some(port) => {
-            let serial = SerialSink::open(port)?;
-            eprintln!("esfp run: streaming to the arm on {port}; the twin mirrors every line");
-            Session::new(
-                config.session.clone(),
-                Box::new(serial),
-                vec![twin, Box::new(recorder)],
-                Clock::wall(),
-            )
-        }
-        None => Session::new(
-            config.session.clone(),
-            twin,
-            vec![Box::new(recorder)],
-            Clock::simulated(),
-        ),
-    };
     let recorder = match &args.record {
         Some(path) => {
             let stem = joints.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
@@ -202,6 +176,46 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
+    follow_on_session(&motion, &config, args.real.as_deref(), &log_path, args.json.as_deref(), recorder)
+}
+
+/// Follows a whole motion (its smoother from `config`) in the twin, or on the real arm at `real` with the twin
+/// mirroring, writes the command log, the summary and the recording, and reports; the exit says how it ended.
+/// `esfp run --joints` and `esfp run --video/--images --real` end here.
+pub fn follow_on_session(
+    motion: &Motion,
+    config: &RunConfig,
+    real: Option<&str>,
+    log_path: &Path,
+    json: Option<&Path>,
+    recorder: Option<Recorder>,
+) -> anyhow::Result<()> {
+    if let Some(parent) = log_path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| super::exit::OutputPath(parent.to_path_buf()))?;
+    }
+    let command_log = RecorderSink::create(log_path)?;
+    let twin = twin_sink().context("the MuJoCo twin could not be built")?;
+    install_interrupt_handler();
+
+    let mut session = match real {
+        Some(port) => {
+            let serial = SerialSink::open(port)?;
+            eprintln!("esfp run: streaming to the arm on {port}; the twin mirrors every line");
+            Session::new(
+                config.session.clone(),
+                Box::new(serial),
+                vec![twin, Box::new(command_log)],
+                Clock::wall(),
+            )
+        }
+        None => Session::new(
+            config.session.clone(),
+            twin,
+            vec![Box::new(command_log)],
+            Clock::simulated(),
+        ),
+    };
     let mut hand_over = |report: TickReport| {
         if let Some(recorder) = &recorder {
             recorder.tick(report);
@@ -212,17 +226,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let mut outcome = run_motion_observed(&motion, &config, &mut session, &INTERRUPTED, observer);
+    let mut outcome = run_motion_observed(motion, config, &mut session, &INTERRUPTED, observer);
     drop(session);
     // The reach numbers are the twin replay's own check of the log just written, so `esfp twin replay` on that
     // log reports the same.
-    match check_log_with_twin(&log_path) {
+    match check_log_with_twin(log_path) {
         Ok(report) => outcome.summary.apply_twin_check(&report),
         Err(error) => eprintln!("esfp run: warning: the twin check of the log failed: {error:#}"),
     }
     let summary = &outcome.summary;
     let text = serde_json::to_string_pretty(summary)?;
-    if let Some(path) = &args.json {
+    if let Some(path) = json {
         super::exit::write_atomically(path, &format!("{text}\n"))
             .context("cannot write the summary")?;
     }

@@ -5,6 +5,9 @@
 //! (a camera, or `--realtime`, which plays a file at its own frame rate) the estimator always takes the newest
 //! frame and drops the ones it could not keep up with.
 //!
+//! With `--real PORT` (a file or a folder, not a camera) the input is estimated completely first, then the motion
+//! goes through the same session code as `esfp run --joints --real` (`run::follow_on_session`).
+//!
 //! Exit codes: 0 when every frame was processed (a video with nobody in it succeeds: the arm only goes home, and
 //! the run says so); 1 when the input, the models or an output cannot be used, or the run ended early.
 
@@ -342,11 +345,14 @@ fn log_path_for(args: &RunArgs, config: &Config) -> PathBuf {
 }
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    if args.real.is_some() {
+    if args.real.is_some() && args.frames.camera.is_some() {
         bail!(
-            "--real with --video/--images/--camera is not wired yet: estimate first \
-             (esfp estimate --video FILE --out joints.json), then esfp run --joints joints.json --real PORT"
+            "--real with --camera is not supported: the real arm only follows a motion that was estimated \
+             completely first. Record a video, then: esfp run --video FILE --real PORT"
         );
+    }
+    if args.real.is_some() && args.frames.realtime {
+        bail!("--real with --realtime is not supported: with --real the arm's own flow control sets the pace");
     }
     let config = Config::load(args.config.as_deref())?;
     let run_config = load_config(args)?;
@@ -375,6 +381,30 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         None => None,
     };
     let estimated = estimate_input(&args.frames, &config, recorder.as_ref())?;
+    if let Some(port) = args.real.as_deref() {
+        // The whole input is estimated before the arm moves, so an estimator stall or a bad frame late in the
+        // video can never leave the arm half-way through a stream; from here on it is the `--joints` path.
+        if let Some(recorder) = &recorder {
+            record_estimates(recorder, &estimated);
+        }
+        eprintln!(
+            "esfp run: estimated {} frames ({} with a pose) at {:.1} frames/s; now following them on {port}",
+            estimated.frames_estimated,
+            estimated.frames_with_pose,
+            estimated.frames_estimated as f64 / estimated.wall_s.max(1e-9)
+        );
+        if estimated.frames_with_pose == 0 {
+            eprintln!("esfp run: no person was found in any frame: the arm only goes home and back");
+        }
+        return crate::cli::run::follow_on_session(
+            &estimated.motion,
+            &run_config,
+            Some(port),
+            &log_path,
+            args.json.as_deref(),
+            recorder,
+        );
+    }
     let summary = follow_estimated(
         &estimated,
         &run_config,
