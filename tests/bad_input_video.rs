@@ -1,5 +1,5 @@
 //! Bad-input matrix, the video side (`esfp estimate`): a missing or empty video, a truncated video, frames with
-//! no person, two people side by side, an unwritable joint file. Needs the BlazePose models of scripts/setup and
+//! no person, two people side by side (one pose per frame; tracking stays on the person it had), an unwritable joint file. Needs the BlazePose models of scripts/setup and
 //! ../shared/data/video; skips loudly without them.
 use std::path::Path;
 use std::process::Command;
@@ -123,8 +123,14 @@ fn frames_with_no_person_are_written_as_no_pose() {
     assert_eq!(summary["frames_with_pose"], 0);
 }
 
+/// Mean x (pixels) of a pose's image joints.
+fn mean_x_px(pose: &esfp::estimate::PoseEstimate) -> f64 {
+    let joints = pose.joints_in_image_px.expect("BlazePose gives image joints");
+    joints.iter().map(|j| j[0]).sum::<f64>() / joints.len() as f64
+}
+
 #[test]
-fn two_people_side_by_side_give_one_pose_per_frame() {
+fn two_people_side_by_side_give_one_pose_per_frame_and_tracking_keeps_the_first() {
     if !ready() {
         return;
     }
@@ -138,37 +144,44 @@ fn two_people_side_by_side_give_one_pose_per_frame() {
         rgb: Vec::new(),
     };
     assert!(source.next_frame(&mut frame).unwrap());
-    let single = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb.clone()).unwrap();
-    let mut double = image::RgbImage::new(frame.width * 2, frame.height);
-    image::imageops::replace(&mut double, &single, 0, 0);
-    image::imageops::replace(&mut double, &single, i64::from(frame.width), 0);
+    let picture = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb.clone()).unwrap();
+    // The performer of the first frame stands within x = 520..800 px: a 640-px-wide cut around them, twice side
+    // by side, is a picture of the video's size with two people at the video's scale.
+    let (cut_x, half) = (335u32, frame.width / 2);
+    let person = image::imageops::crop_imm(&picture, cut_x, 0, half, frame.height).to_image();
+    let mut alone = image::RgbImage::new(frame.width, frame.height);
+    image::imageops::replace(&mut alone, &person, i64::from(half), 0);
+    let mut two = alone.clone();
+    image::imageops::replace(&mut two, &person, 0, 0);
     let images = dir.path().join("two");
     std::fs::create_dir(&images).unwrap();
-    // Frame 0: the person alone (the control); frame 1: the same picture twice, side by side.
-    single.save(images.join("000.png")).unwrap();
-    double.save(images.join("001.png")).unwrap();
+    // Frame 0: the right person alone; frames 1-3: both. Tracking must stay on the right one (a fresh detection
+    // of frames 1-3 is free to take either).
+    alone.save(images.join("000.png")).unwrap();
+    for i in 1..4 {
+        two.save(images.join(format!("{i:03}.png"))).unwrap();
+    }
+    let (code, stderr) = estimate(&["--images", "two", "--out", "tracked.json"], dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    let tracked = esfp::estimate::joints_file::read(dir.path().join("tracked.json")).unwrap();
+    assert_eq!(tracked.frames.len(), 4);
+    for (i, frame) in tracked.frames.iter().enumerate() {
+        let pose = frame.pose.as_ref().unwrap_or_else(|| panic!("frame {i}: no pose"));
+        let x = mean_x_px(pose);
+        eprintln!("tracked frame {i}: one pose, mean joint x {x:.0} px");
+        assert!(x > f64::from(half), "frame {i}: the track jumped to the left person (x {x:.0})");
+    }
+    // Without tracking every frame is a fresh detection: still exactly one finite pose per frame.
     let (code, stderr) = estimate(
-        &["--images", "two", "--out", "two.json", "--no-tracking"],
+        &["--images", "two", "--out", "fresh.json", "--no-tracking"],
         dir.path(),
     );
     assert_eq!(code, 0, "{stderr}");
-    let file = esfp::estimate::joints_file::read(dir.path().join("two.json")).unwrap();
-    assert_eq!(file.frames.len(), 2);
-    assert!(
-        file.frames[0].pose.is_some(),
-        "the control frame has no pose"
-    );
-    // Two people: at most one pose comes out (the estimator follows one person); whichever it is, it is finite.
-    match &file.frames[1].pose {
-        Some(pose) => {
-            eprintln!("two people: one pose, score {}", pose.score);
-            assert!(
-                pose.joints_in_camera
-                    .iter()
-                    .all(|j| j.iter().all(|v| v.is_finite()))
-            );
-        }
-        None => eprintln!("two people: no pose (the frame counts as having no person)"),
+    let fresh = esfp::estimate::joints_file::read(dir.path().join("fresh.json")).unwrap();
+    for (i, frame) in fresh.frames.iter().enumerate() {
+        let pose = frame.pose.as_ref().unwrap_or_else(|| panic!("frame {i}: no pose without tracking"));
+        assert!(pose.joints_in_camera.iter().all(|j| j.iter().all(|v| v.is_finite())));
+        eprintln!("fresh frame {i}: one pose, mean joint x {:.0} px", mean_x_px(pose));
     }
 }
 
