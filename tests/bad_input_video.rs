@@ -1,6 +1,6 @@
 //! Bad-input matrix, the video side (`esfp estimate`): a missing or empty video, a truncated video, frames with
-//! no person, two people side by side (one pose per frame; tracking stays on the person it had), an unwritable joint file. Needs the BlazePose models of scripts/setup and
-//! ../shared/data/video; skips loudly without them.
+//! no person, two people side by side (one pose per frame; tracking stays on the person it had), an unwritable
+//! joint file. Needs the BlazePose models of scripts/setup and ../shared/data/video; skips loudly without them.
 use std::path::Path;
 use std::process::Command;
 
