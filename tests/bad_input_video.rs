@@ -125,7 +125,9 @@ fn frames_with_no_person_are_written_as_no_pose() {
 
 /// Mean x (pixels) of a pose's image joints.
 fn mean_x_px(pose: &esfp::estimate::PoseEstimate) -> f64 {
-    let joints = pose.joints_in_image_px.expect("BlazePose gives image joints");
+    let joints = pose
+        .joints_in_image_px
+        .expect("BlazePose gives image joints");
     joints.iter().map(|j| j[0]).sum::<f64>() / joints.len() as f64
 }
 
@@ -166,10 +168,16 @@ fn two_people_side_by_side_give_one_pose_per_frame_and_tracking_keeps_the_first(
     let tracked = esfp::estimate::joints_file::read(dir.path().join("tracked.json")).unwrap();
     assert_eq!(tracked.frames.len(), 4);
     for (i, frame) in tracked.frames.iter().enumerate() {
-        let pose = frame.pose.as_ref().unwrap_or_else(|| panic!("frame {i}: no pose"));
+        let pose = frame
+            .pose
+            .as_ref()
+            .unwrap_or_else(|| panic!("frame {i}: no pose"));
         let x = mean_x_px(pose);
         eprintln!("tracked frame {i}: one pose, mean joint x {x:.0} px");
-        assert!(x > f64::from(half), "frame {i}: the track jumped to the left person (x {x:.0})");
+        assert!(
+            x > f64::from(half),
+            "frame {i}: the track jumped to the left person (x {x:.0})"
+        );
     }
     // Without tracking every frame is a fresh detection: still exactly one finite pose per frame.
     let (code, stderr) = estimate(
@@ -179,9 +187,19 @@ fn two_people_side_by_side_give_one_pose_per_frame_and_tracking_keeps_the_first(
     assert_eq!(code, 0, "{stderr}");
     let fresh = esfp::estimate::joints_file::read(dir.path().join("fresh.json")).unwrap();
     for (i, frame) in fresh.frames.iter().enumerate() {
-        let pose = frame.pose.as_ref().unwrap_or_else(|| panic!("frame {i}: no pose without tracking"));
-        assert!(pose.joints_in_camera.iter().all(|j| j.iter().all(|v| v.is_finite())));
-        eprintln!("fresh frame {i}: one pose, mean joint x {:.0} px", mean_x_px(pose));
+        let pose = frame
+            .pose
+            .as_ref()
+            .unwrap_or_else(|| panic!("frame {i}: no pose without tracking"));
+        assert!(
+            pose.joints_in_camera
+                .iter()
+                .all(|j| j.iter().all(|v| v.is_finite()))
+        );
+        eprintln!(
+            "fresh frame {i}: one pose, mean joint x {:.0} px",
+            mean_x_px(pose)
+        );
     }
 }
 

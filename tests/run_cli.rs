@@ -312,7 +312,9 @@ fn test_photos() -> Option<std::path::PathBuf> {
     if !photos.join("astronaut.png").exists()
         || esfp::native::model_file("pose_landmark_full.onnx").is_err()
     {
-        eprintln!("SKIPPED: the test photos or the BlazePose models are missing (run scripts/setup)");
+        eprintln!(
+            "SKIPPED: the test photos or the BlazePose models are missing (run scripts/setup)"
+        );
         return None;
     }
     Some(photos)
@@ -365,7 +367,10 @@ fn run_real_from_images_estimates_first_then_sends_what_the_offline_run_sends() 
     assert_eq!(summary["rejected_e22"], 0);
     assert_eq!(summary["stop"]["returned_home"], true);
     let (real_lines, offline_lines) = (gcode_lines(&real_log), gcode_lines(&offline_log));
-    assert!(real_lines.iter().any(|l| l.contains("G0")), "{real_lines:?}");
+    assert!(
+        real_lines.iter().any(|l| l.contains("G0")),
+        "{real_lines:?}"
+    );
     if summary["ticks_skipped"] == 0 {
         assert_eq!(real_lines, offline_lines);
     } else {
@@ -381,5 +386,8 @@ fn real_with_a_camera_is_refused_before_anything_opens() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("--real with --camera is not supported"), "{stderr}");
+    assert!(
+        stderr.contains("--real with --camera is not supported"),
+        "{stderr}"
+    );
 }

@@ -176,7 +176,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    follow_on_session(&motion, &config, args.real.as_deref(), &log_path, args.json.as_deref(), recorder)
+    follow_on_session(
+        &motion,
+        &config,
+        args.real.as_deref(),
+        &log_path,
+        args.json.as_deref(),
+        recorder,
+    )
 }
 
 /// Follows a whole motion (its smoother from `config`) in the twin, or on the real arm at `real` with the twin

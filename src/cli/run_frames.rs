@@ -352,7 +352,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         );
     }
     if args.real.is_some() && args.frames.realtime {
-        bail!("--real with --realtime is not supported: with --real the arm's own flow control sets the pace");
+        bail!(
+            "--real with --realtime is not supported: with --real the arm's own flow control sets the pace"
+        );
     }
     let config = Config::load(args.config.as_deref())?;
     let run_config = load_config(args)?;
@@ -394,7 +396,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             estimated.frames_estimated as f64 / estimated.wall_s.max(1e-9)
         );
         if estimated.frames_with_pose == 0 {
-            eprintln!("esfp run: no person was found in any frame: the arm only goes home and back");
+            eprintln!(
+                "esfp run: no person was found in any frame: the arm only goes home and back"
+            );
         }
         return crate::cli::run::follow_on_session(
             &estimated.motion,
