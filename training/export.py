@@ -22,7 +22,28 @@ def export_onnx(model: Hpstm, path: Path) -> None:
     torch.onnx.export(exported, (example,), str(tmp), input_names=["noisy"], output_names=["joints", "covariance"],
                       dynamic_axes={"noisy": {0: "batch"}, "joints": {0: "batch"}, "covariance": {0: "batch"}},
                       opset_version=OPSET, dynamo=False)
+    keep_folded_parameters(tmp, model)
     tmp.replace(path)
+
+
+# Parameters that the exported graph only holds folded into other constants (the decoder's first queries go
+# through a whole attention block at export time; the rest directions are split per tree level). The file keeps
+# them as metadata, so that reexport.py can rebuild the PyTorch model from any exported file.
+FOLDED_PARAMETERS = ("queries", "rest")
+
+
+def keep_folded_parameters(path: Path, model: Hpstm) -> None:
+    import json
+
+    import onnx
+
+    graph_file = onnx.load(str(path))
+    state = model.state_dict()
+    for name in FOLDED_PARAMETERS:
+        entry = graph_file.metadata_props.add()
+        entry.key = f"esfp.{name}"
+        entry.value = json.dumps(state[name].tolist())
+    onnx.save(graph_file, str(path))
 
 
 def load_checkpoint(path: Path) -> Hpstm:

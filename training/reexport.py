@@ -7,8 +7,9 @@ Writes NEW.onnx and its model card NEW.json (the old card with the new checksum 
 Why: the export graph changes more often than the weights (the level-wise kinematics made the streaming graph ~4x
 smaller), and a retraining costs 40 minutes of both cores. The weights are read back from the ONNX initializers:
 named ones are the state dict's own entries; each nn.Linear weight is the transposed constant of the MatMul that
-feeds its named bias; `queries` is the folded (queries + encoding) constant minus the encoding; `rest` is the 23
-bone directions the FK layer multiplies (one [3, 1] constant per bone, in joint order). The rebuilt PyTorch model must
+feeds its named bias; `queries` and `rest` (the bone directions) come from the file's `esfp.*` metadata, which
+export.py writes, or in files older than that from the folded (queries + encoding) constant minus the encoding and
+the 23 [3, 1] constants of the per-joint FK layer. The rebuilt PyTorch model must
 reproduce the old file's outputs and the committed PyTorch fixture, and the new file must reproduce the rebuilt model,
 each within 1e-5 m / 1e-8 m^2, or nothing is written.
 """
@@ -34,7 +35,10 @@ TOLERANCE_M2 = 1e-8
 
 
 def weights_from_onnx(path: Path, architecture: dict) -> Hpstm:
-    graph = onnx.load(str(path)).graph
+    onnx_file = onnx.load(str(path))
+    graph = onnx_file.graph
+    kept = {p.key[len("esfp."):]: np.asarray(json.loads(p.value), dtype=np.float32)
+            for p in onnx_file.metadata_props if p.key.startswith("esfp.")}
     constants = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
     producer = {output: node for node in graph.node for output in node.output}
     state = {name[len("model."):]: value for name, value in constants.items() if name.startswith("model.")}
@@ -48,14 +52,19 @@ def weights_from_onnx(path: Path, architecture: dict) -> Hpstm:
         matmul = producer[others[0]]
         if matmul.op_type == "MatMul" and matmul.input[1] in constants:
             state[biases[0][len("model."):-len(".bias")] + ".weight"] = constants[matmul.input[1]].T
-    queries = [v for v in constants.values() if v.shape == (1, WINDOW, architecture["dim"])]
-    if len(queries) != 1:
-        raise SystemExit(f"{path}: expected one folded decoder-query constant, found {len(queries)}")
-    state["queries"] = queries[0][0] - constants["model.encoding"]
-    bones = [v.ravel() for v in constants.values() if v.shape == (3, 1)]
-    if len(bones) != JOINTS - 1:
-        raise SystemExit(f"{path}: expected {JOINTS - 1} bone-direction constants, found {len(bones)}")
-    state["rest"] = np.concatenate([[[0.0, 0.0, 1.0]], bones]).astype(np.float32)
+    if {"queries", "rest"} <= set(kept):
+        # Files written by export.py since the level-wise graph keep the folded parameters as metadata.
+        state["queries"], state["rest"] = kept["queries"], kept["rest"]
+    else:
+        # Older files: the (queries + encoding) constant and one [3, 1] FK constant per bone, in joint order.
+        queries = [v for v in constants.values() if v.shape == (1, WINDOW, architecture["dim"])]
+        if len(queries) != 1:
+            raise SystemExit(f"{path}: expected one folded decoder-query constant, found {len(queries)}")
+        state["queries"] = queries[0][0] - constants["model.encoding"]
+        bones = [v.ravel() for v in constants.values() if v.shape == (3, 1)]
+        if len(bones) != JOINTS - 1:
+            raise SystemExit(f"{path}: expected {JOINTS - 1} bone-direction constants, found {len(bones)}")
+        state["rest"] = np.concatenate([[[0.0, 0.0, 1.0]], bones]).astype(np.float32)
 
     model = Hpstm(architecture["dim"], architecture["heads"], architecture["encoder_layers"],
                   architecture["decoder_layers"], architecture["ff"], architecture["window"],
