@@ -167,8 +167,12 @@ def rotate_rows(points: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
 
 
 def skew(v: torch.Tensor) -> torch.Tensor:
-    """Components first: [3, *S] -> [3, 3, *S] cross-product matrix."""
-    return _linear_map(_SKEW, v, 3)
+    """Components first: [3, *S] -> [3, 3, *S] cross-product matrix, as a broadcast multiply by the constant
+    Levi-Civita tensor and a sum (no reshape: with a dynamic batch each reshape costs the graph a shape
+    computation)."""
+    levi_civita = _SKEW.to(v).reshape((3, 3, 3) + (1,) * (v.dim() - 1)).permute(
+        [1, 2, 0] + list(range(3, v.dim() + 2)))  # [i, j, k, 1...]
+    return (levi_civita * v.unsqueeze(0).unsqueeze(0)).sum(2)
 
 
 def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
