@@ -29,6 +29,8 @@ use crate::twin::replay::ReplaySettings;
 pub struct Config {
     /// The temporal smoother by registry name, or `none`.
     pub smoother: String,
+    /// `realtime` or `fit` (the pipeline's [`crate::pipeline::Playback`]).
+    pub playback: crate::pipeline::Playback,
     /// Tracking tolerance during a run, mm.
     pub reach_tolerance_mm: f64,
     pub retarget: RetargetConfig,
@@ -44,12 +46,14 @@ impl Default for Config {
         // Destructured in full, so a new pipeline setting cannot be forgotten here.
         let RunConfig {
             smoother,
+            playback,
             retarget,
             session,
             reach_tolerance_mm,
         } = RunConfig::default();
         Config {
             smoother,
+            playback,
             reach_tolerance_mm,
             retarget,
             session,
@@ -237,6 +241,7 @@ impl Config {
     pub fn run_config(&self) -> RunConfig {
         RunConfig {
             smoother: self.smoother.clone(),
+            playback: self.playback,
             retarget: self.retarget.clone(),
             session: self.session.clone(),
             reach_tolerance_mm: self.reach_tolerance_mm,
@@ -294,6 +299,11 @@ const KEY_DOCS: &[(&str, &str)] = &[
     (
         "smoother",
         "Temporal smoother by name: savgol, one-euro, kalman, kalman-rts, particle, or none.",
+    ),
+    (
+        "playback",
+        "realtime: the arm mirrors the motion in time (and lags where the person is faster than \
+         retarget.max_speed_mm_s); fit: the whole motion is slowed down so that the arm can trace it.",
     ),
     (
         "reach_tolerance_mm",

@@ -144,3 +144,81 @@ fn the_twin_follows_a_waving_clip_within_5_mm() {
         summary.tracking_error_mm_mean
     );
 }
+
+/// The same clip with `playback = "fit"`: the motion is slowed down until the speed limit can follow it, so the
+/// tool traces the reachable mapped wrist itself, not only the speed-limited targets.
+#[test]
+fn with_playback_fit_the_tool_traces_the_reachable_mapped_wrist_within_5_mm() {
+    if !Path::new(CLIP).exists() {
+        eprintln!("SKIPPED: {CLIP} is missing; the tracking measurement did not run");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let joints_path = dir.path().join("wave.json");
+    write_joint_file(&joints_path);
+    let motion = Motion::from_joints_file(&joints_path).unwrap();
+    let config = RunConfig {
+        playback: esfp::pipeline::Playback::Fit,
+        ..RunConfig::default()
+    };
+    let log_path = dir.path().join("wave_fit.gcode");
+    let recorder = RecorderSink::create(&log_path).unwrap();
+    let mut session = Session::new(
+        SessionConfig::default(),
+        twin_sink().unwrap(),
+        vec![Box::new(recorder) as Box<dyn Sink>],
+        Clock::simulated(),
+    );
+    let mut outcome = run_motion(&motion, &config, &mut session, &AtomicBool::new(false));
+    drop(session);
+    let report = check_log_with_twin(&log_path).unwrap();
+    outcome.summary.apply_twin_check(&report);
+    let summary = &outcome.summary;
+    assert_eq!(summary.end, EndReason::Finished, "{summary:?}");
+    eprintln!(
+        "MEASURED wave-right-hand_normal_001 with playback fit (speed {:.3}): {} ticks, {} commands; tool vs \
+         reachable mapped wrist mean {:.3} mm, p95 {:.3} mm over {} samples; tool vs sent target mean {:.3} mm; \
+         clipped ticks {:.1}%; E22 {}; twin replay: {} reach violations of {} judged moves",
+        summary.playback_speed,
+        summary.ticks,
+        summary.commands,
+        summary.follow_error_mm_mean,
+        summary.follow_error_mm_p95,
+        summary.follow_samples,
+        summary.tracking_error_mm_mean,
+        summary.clipped_share * 100.0,
+        summary.rejected_e22,
+        report.reach_violations,
+        report.reach_checked,
+    );
+    assert!(
+        summary.playback_speed < 1.0 && summary.playback_speed >= esfp::pipeline::SLOWEST_PLAYBACK
+    );
+    assert_eq!(summary.rejected_e22, 0);
+    assert!(summary.follow_samples > 100);
+    // The arm starts at home, ~30 cm from the first mapped wrist: the samples of that first approach measure the
+    // distance from home, not how the arm follows. From the first sample within 10 mm on, every one counts.
+    let follow: Vec<f64> = outcome
+        .tracking
+        .iter()
+        .filter_map(|s| s.follow_error_mm())
+        .collect();
+    let start = follow
+        .iter()
+        .position(|e| *e < 10.0)
+        .expect("the tool reaches the mapped wrist");
+    let after = &follow[start..];
+    let mean = after.iter().sum::<f64>() / after.len() as f64;
+    let worst = after.iter().copied().fold(0.0, f64::max);
+    let within_5 = after.iter().filter(|e| **e <= 5.0).count();
+    eprintln!(
+        "MEASURED with playback fit, after the first approach ({start} samples): tool vs reachable mapped wrist \
+         mean {mean:.3} mm, worst {worst:.3} mm, {within_5} of {} within 5 mm",
+        after.len()
+    );
+    assert!(after.len() > 100);
+    assert!(
+        mean <= 5.0,
+        "tool vs reachable mapped wrist after the approach: mean {mean:.3} mm"
+    );
+}

@@ -34,6 +34,14 @@ pub enum CalibrationChoice {
     Mirror,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PlaybackChoice {
+    /// One second of motion per second.
+    Realtime,
+    /// Slowed down until the arm's speed limit can follow it.
+    Fit,
+}
+
 #[derive(Debug, Args)]
 #[command(group(clap::ArgGroup::new("input").required(true).args(["joints", "video", "images", "camera"])))]
 pub struct RunArgs {
@@ -67,6 +75,10 @@ pub struct RunArgs {
     /// overrides the configuration (default savgol).
     #[arg(long, value_name = "NAME")]
     pub smoother: Option<String>,
+    /// realtime: the arm mirrors the motion in time (lagging where the person is faster than the speed limit);
+    /// fit: the whole motion is slowed down once so the arm can trace it. Overrides the configuration.
+    #[arg(long, value_enum)]
+    pub playback: Option<PlaybackChoice>,
     /// Write a rerun recording (default recordings/<joints name>.rrd) and a report folder next to it.
     #[arg(long, value_name = "FILE.rrd", num_args = 0..=1)]
     pub record: Option<Option<PathBuf>>,
@@ -108,6 +120,12 @@ pub(crate) fn load_config(args: &RunArgs) -> anyhow::Result<RunConfig> {
     };
     if let Some(smoother) = &args.smoother {
         config.smoother = smoother.clone();
+    }
+    if let Some(playback) = args.playback {
+        config.playback = match playback {
+            PlaybackChoice::Realtime => esfp::pipeline::Playback::Realtime,
+            PlaybackChoice::Fit => esfp::pipeline::Playback::Fit,
+        };
     }
     if let Some(rate) = args.rate {
         config.retarget.command_rate_hz = rate;

@@ -138,6 +138,45 @@ impl Motion {
         }
     }
 
+    /// The motion at fractional frame position `position` (frames since the start): the frame there, or between
+    /// two frames with a pose their linear blend (joints and covariances), so that ticks faster than the frames
+    /// (a slowed playback, a command rate above the frame rate) see a motion that moves at every tick instead of
+    /// jumping once per frame. Returns the frame index the position falls in.
+    pub fn at(&self, position: f64) -> (usize, std::borrow::Cow<'_, Option<HumanFrame>>) {
+        use std::borrow::Cow;
+        // Ticks that land on a frame (up to round-off) take it as it is.
+        let position = position.max(0.0) + 1e-9;
+        let index = position.floor() as usize;
+        let fraction = position - index as f64;
+        let here = match self.frames.get(index) {
+            Some(frame) => frame,
+            None => return (index, Cow::Owned(None)),
+        };
+        let (Some(a), Some(Some(b))) = (here, self.frames.get(index + 1)) else {
+            return (index, Cow::Borrowed(here));
+        };
+        if fraction < 1e-6 {
+            return (index, Cow::Borrowed(here));
+        }
+        let blend = |x: f64, y: f64| x + (y - x) * fraction;
+        let joints_in_human =
+            std::array::from_fn(|j| a.joints_in_human[j].zip_map(&b.joints_in_human[j], blend));
+        let covariance_in_human_m2 = match (&a.covariance_in_human_m2, &b.covariance_in_human_m2) {
+            (Some(ca), Some(cb)) => Some(Box::new(std::array::from_fn(|j| {
+                ca[j].zip_map(&cb[j], blend)
+            }))),
+            (Some(c), None) | (None, Some(c)) => Some(c.clone()),
+            (None, None) => None,
+        };
+        (
+            index,
+            Cow::Owned(Some(HumanFrame {
+                joints_in_human,
+                covariance_in_human_m2,
+            })),
+        )
+    }
+
     pub fn duration_s(&self) -> f64 {
         self.frames.len() as f64 / self.fps
     }
@@ -166,6 +205,23 @@ pub enum PipelineError {
     Twin(#[from] TwinError),
 }
 
+/// How the motion's clock maps onto the run's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Playback {
+    /// One second of motion per second of run: the arm mirrors the person in time and lags wherever they move
+    /// faster than the speed limit allows.
+    #[default]
+    Realtime,
+    /// Slowed down uniformly, once for the whole motion, until the mapped wrist needs no more than the speed limit
+    /// (99th percentile of its frame-to-frame speed): the arm traces the person's reachable path instead of
+    /// lagging behind it, and the run takes longer (at most [`SLOWEST_PLAYBACK`]× slower).
+    Fit,
+}
+
+/// The slowest playback `fit` chooses (motion seconds per run second).
+pub const SLOWEST_PLAYBACK: f64 = 0.05;
+
 /// All settings of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -173,6 +229,8 @@ pub struct RunConfig {
     /// The temporal smoother the joints go through first, by its `smooth::by_name` name, or `none`.
     /// Default `savgol` (Savitzky–Golay).
     pub smoother: String,
+    /// `realtime` (default) or `fit` (see [`Playback`]).
+    pub playback: Playback,
     pub retarget: RetargetConfig,
     pub session: SessionConfig,
     /// Tracking within this distance of the last commanded target counts as on target, mm. Default 2 (the twin's
@@ -184,6 +242,7 @@ impl Default for RunConfig {
     fn default() -> Self {
         RunConfig {
             smoother: "savgol".to_string(),
+            playback: Playback::Realtime,
             retarget: RetargetConfig::default(),
             session: SessionConfig::default(),
             reach_tolerance_mm: 2.0,
@@ -198,6 +257,41 @@ impl RunConfig {
             return Ok(None);
         }
         crate::smooth::by_name(&self.smoother, 0).map(Some)
+    }
+
+    /// Motion seconds per run second for `motion` (already smoothed): 1 for `realtime`; for `fit`, the speed
+    /// limit over the 99th percentile of the frame-to-frame speed of the retargeter's goal (the mapped wrist
+    /// projected onto the reachable set), from a dry pass of a fresh retargeter over every frame.
+    pub fn playback_speed(&self, motion: &Motion) -> f64 {
+        if self.playback == Playback::Realtime {
+            return 1.0;
+        }
+        let Ok(mut dry_run) = Retargeter::new(
+            self.retarget.clone(),
+            Kinematics::new(crate::arm::kinematics::EndEffector::Normal),
+        ) else {
+            return 1.0;
+        };
+        let mut speeds_mm_s = Vec::new();
+        let mut previous_goal: Option<Vector3<f64>> = None;
+        for frame in &motion.frames {
+            let observation = frame.as_ref().map(|f| ArmObservation {
+                joints_in_human: &f.joints_in_human,
+                covariance_in_human_m2: f.covariance_in_human_m2.as_deref(),
+            });
+            let goal = dry_run.tick(observation).goal_in_robot_mm;
+            if let (Some(goal), Some(previous)) = (goal, previous_goal) {
+                speeds_mm_s.push((goal - previous).norm() * motion.fps);
+            }
+            previous_goal = goal;
+        }
+        speeds_mm_s.sort_by(f64::total_cmp);
+        let needed_mm_s = percentile(&speeds_mm_s, 0.99);
+        if needed_mm_s.is_finite() && needed_mm_s > self.retarget.max_speed_mm_s {
+            (self.retarget.max_speed_mm_s / needed_mm_s).max(SLOWEST_PLAYBACK)
+        } else {
+            1.0
+        }
     }
 }
 
@@ -239,6 +333,8 @@ pub struct RunSummary {
     pub follow_error_mm_p95: f64,
     pub follow_samples: u64,
     pub command_rate_hz: f64,
+    /// Motion seconds per run second (1 unless `playback = "fit"` slowed the motion down).
+    pub playback_speed: f64,
     pub end: EndReason,
     pub device: String,
     pub lines_sent: u64,
@@ -412,6 +508,7 @@ pub fn run_motion_observed(
         Ok(None) => motion.clone(),
         Err(error) => return refused(summary, error.to_string()),
     };
+    summary.playback_speed = config.playback_speed(&smoothed);
     let error = match session.start() {
         Ok(identity) => {
             summary.identity = identity;
@@ -519,7 +616,8 @@ fn stream_motion(
 ) -> Result<(), SessionError> {
     let tick_s = config.retarget.tick_s();
     let started_s = session.clock().now_s();
-    let ticks = (motion.duration_s() / tick_s).floor() as u64;
+    let speed = summary.playback_speed;
+    let ticks = (motion.duration_s() / speed / tick_s).floor() as u64;
     // Wall instants of the ticks whose commands are awaiting an answer, by G-code body.
     let mut waiting_since: HashMap<String, Instant> = HashMap::new();
     // The last move sent, to compare the tool with one tick later.
@@ -562,8 +660,8 @@ fn stream_motion(
             });
         }
         let tick_started = Instant::now();
-        let frame_index = ((k as f64 * tick_s) * motion.fps + 1e-9).floor() as usize;
-        let frame = motion.frames.get(frame_index).and_then(|f| f.as_ref());
+        let (frame_index, sampled) = motion.at((k as f64 * tick_s * speed) * motion.fps);
+        let frame: Option<&HumanFrame> = (*sampled).as_ref();
         let observation = frame.map(|f| ArmObservation {
             joints_in_human: &f.joints_in_human,
             covariance_in_human_m2: f.covariance_in_human_m2.as_deref(),
@@ -708,6 +806,67 @@ mod tests {
             r * Vector3::new(0.0, -1.0, 0.0),
             Vector3::new(0.0, 0.0, 1.0)
         );
+    }
+
+    fn standing_with_wrist_at(offset_m: f64) -> HumanFrame {
+        let mut joints_in_human: Pose = [Vector3::zeros(); JOINT_COUNT];
+        let arm = crate::retarget::HumanArm::Right.joints();
+        joints_in_human[arm.shoulder] = Vector3::new(0.0, -0.2, 1.4);
+        joints_in_human[arm.elbow] = Vector3::new(0.25, -0.2, 1.4);
+        joints_in_human[arm.wrist] = Vector3::new(0.5, -0.2 + offset_m, 1.4);
+        HumanFrame {
+            joints_in_human,
+            covariance_in_human_m2: None,
+        }
+    }
+
+    #[test]
+    fn sampling_between_frames_blends_them_and_holds_across_gaps() {
+        let motion = Motion {
+            fps: 30.0,
+            frames: vec![
+                Some(standing_with_wrist_at(0.0)),
+                Some(standing_with_wrist_at(0.1)),
+                None,
+            ],
+        };
+        let wrist = crate::retarget::HumanArm::Right.joints().wrist;
+        let y = |position: f64| {
+            let (_, frame) = motion.at(position);
+            (*frame).as_ref().map(|f| f.joints_in_human[wrist].y)
+        };
+        assert_eq!(motion.at(0.25).0, 0);
+        assert!((y(0.25).unwrap() - (-0.2 + 0.025)).abs() < 1e-9);
+        // On a frame (up to round-off) the frame itself.
+        assert_eq!(y(1.0 - 1e-12), Some(-0.2 + 0.1));
+        // Next frame without a pose: hold this one; past the end: nothing.
+        assert_eq!(y(1.5), Some(-0.2 + 0.1));
+        assert_eq!(y(2.5), None);
+        assert_eq!(y(9.0), None);
+    }
+
+    #[test]
+    fn fit_playback_slows_a_fast_motion_down_to_the_speed_limit_only() {
+        // The wrist swings 0.3 m sideways every frame: far beyond any speed limit.
+        let fast = Motion {
+            fps: 30.0,
+            frames: (0..60)
+                .map(|i| Some(standing_with_wrist_at(if i % 2 == 0 { 0.0 } else { 0.3 })))
+                .collect(),
+        };
+        let still = Motion {
+            fps: 30.0,
+            frames: (0..60).map(|_| Some(standing_with_wrist_at(0.0))).collect(),
+        };
+        let realtime = RunConfig::default();
+        let fit = RunConfig {
+            playback: Playback::Fit,
+            ..RunConfig::default()
+        };
+        assert_eq!(realtime.playback_speed(&fast), 1.0);
+        assert_eq!(fit.playback_speed(&still), 1.0);
+        let speed = fit.playback_speed(&fast);
+        assert!((SLOWEST_PLAYBACK..1.0).contains(&speed), "{speed}");
     }
 
     #[test]
