@@ -102,8 +102,9 @@ fn a_known_run_has_its_entities_timelines_and_rows() {
         serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
     let ticks = summary["ticks"].as_u64().unwrap();
     let tracking_samples = summary["tracking_samples"].as_u64().unwrap();
-    // 60 Hz ticks over 1.5 s of frames.
-    assert_eq!(ticks, 90);
+    // 60 Hz ticks over 1.5 s of frames, after the lead-in ticks on the first frame.
+    let lead_in_ticks = (summary["lead_in_s"].as_f64().unwrap() * 60.0).round() as u64;
+    assert_eq!(ticks, 90 + lead_in_ticks);
 
     let contents = read_recording(&recording).unwrap();
     assert!(contents.timelines.contains(paths::TIMELINE_FRAME));
@@ -164,7 +165,7 @@ fn a_known_run_has_its_entities_timelines_and_rows() {
 
     let report_dir = report::report_dir(&recording);
     let text = std::fs::read_to_string(report_dir.join(report::REPORT_FILE)).unwrap();
-    assert!(text.contains("| `ticks` | 90 |"), "{text}");
+    assert!(text.contains(&format!("| `ticks` | {ticks} |")), "{text}");
     assert!(text.contains(report::TRACKING_PLOT) && text.contains(report::ERROR_HISTOGRAM));
     for plot in [report::TRACKING_PLOT, report::ERROR_HISTOGRAM] {
         let image = image::open(report_dir.join(plot)).unwrap().to_rgb8();

@@ -196,29 +196,24 @@ fn with_playback_fit_the_tool_traces_the_reachable_mapped_wrist_within_5_mm() {
     );
     assert_eq!(summary.rejected_e22, 0);
     assert!(summary.follow_samples > 100);
-    // The arm starts at home, ~30 cm from the first mapped wrist: the samples of that first approach measure the
-    // distance from home, not how the arm follows. From the first sample within 10 mm on, every one counts.
+    // The run's lead-in waits on the first frame until the arm has come from home, so every sample counts.
     let follow: Vec<f64> = outcome
         .tracking
         .iter()
         .filter_map(|s| s.follow_error_mm())
         .collect();
-    let start = follow
-        .iter()
-        .position(|e| *e < 10.0)
-        .expect("the tool reaches the mapped wrist");
-    let after = &follow[start..];
-    let mean = after.iter().sum::<f64>() / after.len() as f64;
-    let worst = after.iter().copied().fold(0.0, f64::max);
-    let within_5 = after.iter().filter(|e| **e <= 5.0).count();
+    let worst = follow.iter().copied().fold(0.0, f64::max);
+    let within_5 = follow.iter().filter(|e| **e <= 5.0).count();
     eprintln!(
-        "MEASURED with playback fit, after the first approach ({start} samples): tool vs reachable mapped wrist \
-         mean {mean:.3} mm, worst {worst:.3} mm, {within_5} of {} within 5 mm",
-        after.len()
+        "MEASURED with playback fit: lead-in {:.2} s; tool vs reachable mapped wrist worst {worst:.3} mm, {within_5} \
+         of {} samples within 5 mm",
+        summary.lead_in_s,
+        follow.len()
     );
-    assert!(after.len() > 100);
+    assert!(summary.lead_in_s > 0.0);
     assert!(
-        mean <= 5.0,
-        "tool vs reachable mapped wrist after the approach: mean {mean:.3} mm"
+        summary.follow_error_mm_mean <= 5.0,
+        "tool vs reachable mapped wrist: mean {:.3} mm",
+        summary.follow_error_mm_mean
     );
 }

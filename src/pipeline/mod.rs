@@ -222,6 +222,9 @@ pub enum Playback {
 /// The slowest playback `fit` chooses (motion seconds per run second).
 pub const SLOWEST_PLAYBACK: f64 = 0.05;
 
+/// The longest the motion waits on its first frame for the arm to get there from home, s.
+pub const LEAD_IN_MAX_S: f64 = 5.0;
+
 /// All settings of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -335,6 +338,8 @@ pub struct RunSummary {
     pub command_rate_hz: f64,
     /// Motion seconds per run second (1 unless `playback = "fit"` slowed the motion down).
     pub playback_speed: f64,
+    /// How long the motion waited on its first frame while the arm came from home, s.
+    pub lead_in_s: f64,
     pub end: EndReason,
     pub device: String,
     pub lines_sent: u64,
@@ -618,13 +623,19 @@ fn stream_motion(
     let started_s = session.clock().now_s();
     let speed = summary.playback_speed;
     let ticks = (motion.duration_s() / speed / tick_s).floor() as u64;
+    // Lead-in: the arm starts at home, often far from where the person's wrist maps to. The motion's clock waits
+    // on its first frame until the commanded target has got there (at most LEAD_IN_MAX_S), so that no part of
+    // the motion is spent on that approach; the approach is not counted as following.
+    let mut leading_in = motion.frames.first().is_some_and(|f| f.is_some());
+    let mut lead_in_ticks = 0_u64;
+    let max_lead_in_ticks = (LEAD_IN_MAX_S / tick_s).ceil() as u64;
     // Wall instants of the ticks whose commands are awaiting an answer, by G-code body.
     let mut waiting_since: HashMap<String, Instant> = HashMap::new();
     // The last move sent, to compare the tool with one tick later.
     let mut last_move: Option<Vector3<f64>> = None;
     let mut last_mapped: Option<Vector3<f64>> = None;
     let mut k = 0_u64;
-    while k < ticks {
+    while k < ticks + lead_in_ticks {
         if interrupted.load(Ordering::SeqCst) {
             break;
         }
@@ -638,7 +649,10 @@ fn stream_motion(
             summary.ticks_skipped += skipped;
             k += skipped;
             t += skipped as f64 * tick_s;
-            if k >= ticks {
+            if leading_in {
+                lead_in_ticks = k;
+            }
+            if k >= ticks + lead_in_ticks {
                 break;
             }
         }
@@ -660,14 +674,27 @@ fn stream_motion(
             });
         }
         let tick_started = Instant::now();
-        let (frame_index, sampled) = motion.at((k as f64 * tick_s * speed) * motion.fps);
+        let motion_tick = if leading_in { 0 } else { k - lead_in_ticks };
+        let (frame_index, sampled) = motion.at((motion_tick as f64 * tick_s * speed) * motion.fps);
         let frame: Option<&HumanFrame> = (*sampled).as_ref();
         let observation = frame.map(|f| ArmObservation {
             joints_in_human: &f.joints_in_human,
             covariance_in_human_m2: f.covariance_in_human_m2.as_deref(),
         });
         let tick = retargeter.tick(observation);
-        last_mapped = tick.mapped_in_robot_mm.filter(|_| !tick.clipped);
+        last_mapped = tick
+            .mapped_in_robot_mm
+            .filter(|_| !tick.clipped && !leading_in);
+        if leading_in {
+            lead_in_ticks += 1;
+            let arrived = tick.goal_in_robot_mm.is_none_or(|goal| {
+                (retargeter.commanded_in_robot_mm() - goal).norm() <= config.retarget.deadband_mm
+            });
+            if arrived || lead_in_ticks >= max_lead_in_ticks {
+                leading_in = false;
+                summary.lead_in_s = lead_in_ticks as f64 * tick_s;
+            }
+        }
         let latencies_before = latencies_ms.len();
         let mut rejected_e22 = 0u32;
         if let Some(target) = tick.command {
