@@ -142,28 +142,36 @@ def _take(x: torch.Tensor, slots: list[int]) -> torch.Tensor:
 
 def mm3(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Matrix product, components first: [3, 3, *S] x [3, 3, *S] (broadcasting over S)."""
-    return (a.unsqueeze(2) * b.unsqueeze(0)).sum(1)
+    return (a.unsqueeze(2) * b).sum(1)  # b broadcasts as [1, 3, 3, *S]
 
 
 def mv3(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Matrix times vector, components first: [3, 3, *S] x [3, *S] -> [3, *S]."""
-    return (a * v.unsqueeze(0)).sum(1)
+    return (a * v).sum(1)  # v broadcasts as [1, 3, *S]
 
 
 def transpose3(a: torch.Tensor) -> torch.Tensor:
     return a.transpose(0, 1)
 
 
+def _batch_shape(shape) -> tuple[int, ...]:
+    """`shape` with its first axis (the batch) as -1 and the others as plain integers: in the exported graph a
+    reshape to it is one constant, where a shape read off a tensor with a dynamic batch costs a Shape, Gather,
+    Unsqueeze and Concat per reshape. Only the batch is dynamic in this model (window and joints are fixed)."""
+    return (-1,) + tuple(int(d) for d in shape[1:])
+
+
 def _linear_map(basis: torch.Tensor, v: torch.Tensor, rows: int) -> torch.Tensor:
     """Components-first [k, *S] through a constant [k, 9] basis -> [3, 3, *S] (one GEMM over all of S)."""
-    return (basis.T.to(v) @ v.reshape(v.shape[0], -1)).reshape((rows, 3) + v.shape[1:])
+    return (basis.T.to(v) @ v.reshape(int(v.shape[0]), -1)).reshape((rows, 3) + _batch_shape(v.shape[1:]))
 
 
 def rotate_rows(points: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
     """points [B, ..., 3] as row vectors times one matrix per window, rotation [B, 3, 3] (or [B, 1, 1, 3, 3]): a
     single batched MatMul over all of a window's points."""
-    batch = points.shape[0]
-    return (points.reshape(batch, -1, 3) @ rotation.reshape(batch, 3, 3)).reshape(points.shape)
+    per_window = math.prod(int(d) for d in points.shape[1:-1])
+    rotated = points.reshape(-1, per_window, 3) @ rotation.reshape(-1, 3, 3)
+    return rotated.reshape(_batch_shape(points.shape))
 
 
 def skew(v: torch.Tensor) -> torch.Tensor:
@@ -172,7 +180,7 @@ def skew(v: torch.Tensor) -> torch.Tensor:
     computation)."""
     levi_civita = _SKEW.to(v).reshape((3, 3, 3) + (1,) * (v.dim() - 1)).permute(
         [1, 2, 0] + list(range(3, v.dim() + 2)))  # [i, j, k, 1...]
-    return (levi_civita * v.unsqueeze(0).unsqueeze(0)).sum(2)
+    return (levi_civita * v).sum(2)  # v broadcasts as [1, 1, 3, *S]
 
 
 def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -217,7 +225,7 @@ def swing(from_dir: torch.Tensor, to_dir: torch.Tensor) -> torch.Tensor:
 
 def _quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
     """Components first: unit quaternion [4, *S] (w, x, y, z) -> [3, 3, *S]."""
-    outer = (q.unsqueeze(1) * q.unsqueeze(0)).reshape((16,) + q.shape[1:])
+    outer = (q.unsqueeze(1) * q.unsqueeze(0)).reshape((16,) + _batch_shape(q.shape[1:]))
     return _linear_map(_QUATERNION, outer, 3)
 
 
@@ -328,15 +336,14 @@ class Attention(nn.Module):
     def forward(self, x: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         """x [1 or B, T, dim] attends to memory [B, S, dim]. A batch-1 `x` broadcasts: the decoder's first queries
         are the same for every window, so their projection is a constant of the exported graph."""
-        length, dim = x.shape[1], x.shape[2]
-        batch = memory.shape[0]
+        length, dim = int(x.shape[1]), int(x.shape[2])
         head_dim = dim // self.heads
-        q = self.query(x).reshape(x.shape[0], length, self.heads, head_dim).transpose(1, 2)
-        kv = self.key_value(memory).reshape(batch, memory.shape[1], 2, self.heads, head_dim)
+        q = self.query(x).reshape(-1, length, self.heads, head_dim).transpose(1, 2)
+        kv = self.key_value(memory).reshape(-1, int(memory.shape[1]), 2, self.heads, head_dim)
         k = kv[:, :, 0].transpose(1, 2)
         v = kv[:, :, 1].transpose(1, 2)
         weights = torch.softmax(q @ k.transpose(-1, -2) * (1.0 / math.sqrt(head_dim)), dim=-1)
-        return self.out((weights @ v).transpose(1, 2).reshape(batch, length, dim))
+        return self.out((weights @ v).transpose(1, 2).reshape(-1, length, dim))
 
 
 class EncoderLayer(nn.Module):
@@ -402,9 +409,8 @@ class Hpstm(nn.Module):
             bias[:, :3] = 0.5  # softplus(0.5) ~ 1 cm standard deviation to start with
 
     def initial_estimate(self, canonical: torch.Tensor) -> torch.Tensor:
-        batch = canonical.shape[0]
-        flat = canonical.reshape(batch, -1)
-        return self.initial_decoder(self.initial_encoder(flat)).reshape(canonical.shape)
+        flat = canonical.reshape(-1, self.window * JOINTS * 3)
+        return self.initial_decoder(self.initial_encoder(flat)).reshape(_batch_shape(canonical.shape))
 
     def canonicalise(self, noisy: torch.Tensor) -> torch.Tensor:
         centre, rotation = self.canonical_frame(noisy)
@@ -454,12 +460,11 @@ class Hpstm(nn.Module):
     def forward(self, noisy: torch.Tensor):
         """noisy [B, T, 24, 3] -> (joints [B,T,24,3] body frame, covariance [B,T,24,3,3] body frame, m^2,
         cholesky [B,T,24,3,3] canonical frame, m, bone lengths [B,23] m)."""
-        batch = noisy.shape[0]
         centre, rotation = self.canonical_frame(noisy)
         x = rotate_rows(noisy - centre, rotation.transpose(-1, -2))
         initial = self.initial_estimate(x)
 
-        tokens = torch.cat([x, x - initial], dim=-1).reshape(batch, self.window, 2 * JOINTS * 3)
+        tokens = torch.cat([x, x - initial], dim=-1).reshape(-1, self.window, 2 * JOINTS * 3)
         h = self.embed(tokens) + self.encoding
         for layer in self.encoder:
             h = layer(h)
@@ -471,7 +476,7 @@ class Hpstm(nn.Module):
         q = self.final_norm(q)
 
         pose = self.pose_head(q)
-        rotation_correction = pose[..., : JOINTS * 3].reshape(batch, self.window, JOINTS, 3)
+        rotation_correction = pose[..., : JOINTS * 3].reshape(-1, self.window, JOINTS, 3)
         root_offset = pose[..., JOINTS * 3 :]
         correction_q = torch.cat([torch.ones_like(rotation_correction[..., :1]), rotation_correction], -1)
         # Kinematics components first (see mm3): [3, 3, B, T, 24] matrices, [3, B, T, 24] positions.
@@ -489,7 +494,7 @@ class Hpstm(nn.Module):
         root = to_components(initial[:, :, 0] + root_offset)
         joints = from_components(_forward_kinematics(root, local, lengths.unsqueeze(1), rest))
 
-        raw = self.covariance_head(q).reshape(batch, self.window, JOINTS, 6)
+        raw = self.covariance_head(q).reshape(-1, self.window, JOINTS, 6)
         entries = torch.cat([F.softplus(raw[..., :3]) + 1e-6, raw[..., 3:]], -1)
         cholesky = _linear_map(_CHOLESKY, to_components(entries), 3) * 0.01  # centimetres -> metres
         covariance_canonical = mm3(cholesky, transpose3(cholesky))
