@@ -44,6 +44,16 @@ pub struct HumanFrame {
     pub covariance_in_human_m2: Option<Box<[Matrix3<f64>; JOINT_COUNT]>>,
 }
 
+impl HumanFrame {
+    /// What the retargeter sees of this frame.
+    pub fn observation(&self) -> ArmObservation<'_> {
+        ArmObservation {
+            joints_in_human: &self.joints_in_human,
+            covariance_in_human_m2: self.covariance_in_human_m2.as_deref(),
+        }
+    }
+}
+
 /// A motion to follow: frames at a fixed rate, `None` where there was no pose.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Motion {
@@ -278,11 +288,9 @@ impl RunConfig {
         let mut speeds_mm_s = Vec::new();
         let mut previous_goal: Option<Vector3<f64>> = None;
         for frame in &motion.frames {
-            let observation = frame.as_ref().map(|f| ArmObservation {
-                joints_in_human: &f.joints_in_human,
-                covariance_in_human_m2: f.covariance_in_human_m2.as_deref(),
-            });
-            let goal = dry_run.tick(observation).goal_in_robot_mm;
+            let goal = dry_run
+                .tick(frame.as_ref().map(HumanFrame::observation))
+                .goal_in_robot_mm;
             if let (Some(goal), Some(previous)) = (goal, previous_goal) {
                 speeds_mm_s.push((goal - previous).norm() * motion.fps);
             }
@@ -677,11 +685,7 @@ fn stream_motion(
         let motion_tick = if leading_in { 0 } else { k - lead_in_ticks };
         let (frame_index, sampled) = motion.at((motion_tick as f64 * tick_s * speed) * motion.fps);
         let frame: Option<&HumanFrame> = (*sampled).as_ref();
-        let observation = frame.map(|f| ArmObservation {
-            joints_in_human: &f.joints_in_human,
-            covariance_in_human_m2: f.covariance_in_human_m2.as_deref(),
-        });
-        let tick = retargeter.tick(observation);
+        let tick = retargeter.tick(frame.map(HumanFrame::observation));
         last_mapped = tick
             .mapped_in_robot_mm
             .filter(|_| !tick.clipped && !leading_in);
