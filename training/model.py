@@ -219,10 +219,6 @@ def _swing(from_dir: torch.Tensor, to_dir: torch.Tensor) -> torch.Tensor:
     return eye + vx + mm3(vx, vx) * scale
 
 
-def swing(from_dir: torch.Tensor, to_dir: torch.Tensor) -> torch.Tensor:
-    return matrices_from_components(_swing(to_components(from_dir), to_components(to_dir)))
-
-
 def _quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
     """Components first: unit quaternion [4, *S] (w, x, y, z) -> [3, 3, *S]."""
     outer = (q.unsqueeze(1) * q.unsqueeze(0)).reshape((16,) + _batch_shape(q.shape[1:]))
@@ -254,7 +250,12 @@ def _place(level: int, parent_positions, parent_rotations, rest, lengths):
 
 
 def _inverse_kinematics(joints: torch.Tensor, rest: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-    """Components first: joints [3, *S, 24] -> global rotations [3, 3, *S, 24] (see global_rotations_from_positions)."""
+    """Components first: joints [3, *S, 24] -> global rotations [3, 3, *S, 24]. Closed-form inverse kinematics
+    towards target joints with bone `lengths` [*S', 23]: walking root-outward, each bone is aimed from the
+    *reconstructed* parent position at the target child (follow-the-target), so FK with these rotations stays close
+    to every target instead of accumulating each bone's error down the chain. Single-child joints get the
+    least-twisted (swing) rotation; the pelvis and spine3 match the frame spanned by their children. Leaves inherit
+    their parent's rotation."""
     positions = joints[..., :1]
     rotations_by_level = []
     rotations = None
@@ -283,15 +284,6 @@ def _inverse_kinematics(joints: torch.Tensor, rest: torch.Tensor, lengths: torch
         if level + 1 < len(LEVELS):
             positions = _place(level + 1, positions, rotations, rest, lengths)
     return torch.cat(rotations_by_level, dim=-1)[..., _JOINT_ORDER]
-
-
-def global_rotations_from_positions(joints: torch.Tensor, rest: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-    """Closed-form inverse kinematics towards target joints [..., 24, 3] with bone `lengths` [..., 23]: walking
-    root-outward, each bone is aimed from the *reconstructed* parent position at the target child (follow-the-target),
-    so FK with these rotations stays close to every target instead of accumulating each bone's error down the chain.
-    Single-child joints get the least-twisted (swing) rotation; the pelvis and spine3 match the frame spanned by their
-    children. Leaves inherit their parent's rotation. Returns [..., 24, 3, 3]."""
-    return matrices_from_components(_inverse_kinematics(to_components(joints), rest, lengths))
 
 
 def _forward_kinematics(root: torch.Tensor, local: torch.Tensor, lengths: torch.Tensor, rest: torch.Tensor):
