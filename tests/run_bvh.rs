@@ -11,9 +11,10 @@ use esfp::arm::session::{Clock, EndReason, Session, SessionConfig};
 use esfp::estimate::joints_file::{self, JointsFile, JointsMeta};
 use esfp::estimate::{EstimatedFrame, PoseEstimate};
 use esfp::pipeline::{
-    Motion, RunConfig, check_log_with_twin, human_from_camera, run_motion, twin_sink,
+    Motion, RunConfig, RunOutcome, check_log_with_twin, human_from_camera, run_motion, twin_sink,
 };
 use esfp::skeleton::JOINT_COUNT;
+use esfp::twin::replay::ReplayReport;
 use nalgebra::Vector3;
 
 const CLIP: &str = concat!(
@@ -56,12 +57,9 @@ fn write_joint_file(path: &Path) -> usize {
     count
 }
 
-#[test]
-fn the_twin_follows_a_waving_clip_within_5_mm() {
-    if !Path::new(CLIP).exists() {
-        eprintln!("SKIPPED: {CLIP} is missing; the tracking measurement did not run");
-        return;
-    }
+/// The clip as a joint file → `Motion::from_joints_file` → `run_motion` with `config` into the twin, its command log
+/// checked by the twin's replay (whose reach numbers go into the summary).
+fn follow_the_clip(config: &RunConfig) -> (RunOutcome, ReplayReport) {
     let dir = tempfile::tempdir().unwrap();
     let joints_path = dir.path().join("wave.json");
     let count = write_joint_file(&joints_path);
@@ -76,15 +74,20 @@ fn the_twin_follows_a_waving_clip_within_5_mm() {
         vec![Box::new(recorder) as Box<dyn Sink>],
         Clock::simulated(),
     );
-    let mut outcome = run_motion(
-        &motion,
-        &RunConfig::default(),
-        &mut session,
-        &AtomicBool::new(false),
-    );
+    let mut outcome = run_motion(&motion, config, &mut session, &AtomicBool::new(false));
     drop(session);
     let report = check_log_with_twin(&log_path).unwrap();
     outcome.summary.apply_twin_check(&report);
+    (outcome, report)
+}
+
+#[test]
+fn the_twin_follows_a_waving_clip_within_5_mm() {
+    if !Path::new(CLIP).exists() {
+        eprintln!("SKIPPED: {CLIP} is missing; the tracking measurement did not run");
+        return;
+    }
+    let (outcome, report) = follow_the_clip(&RunConfig::default());
     let summary = &outcome.summary;
     assert_eq!(summary.end, EndReason::Finished, "{summary:?}");
     eprintln!("{}", serde_json::to_string_pretty(summary).unwrap());
@@ -153,26 +156,10 @@ fn with_playback_fit_the_tool_traces_the_reachable_mapped_wrist_within_5_mm() {
         eprintln!("SKIPPED: {CLIP} is missing; the tracking measurement did not run");
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let joints_path = dir.path().join("wave.json");
-    write_joint_file(&joints_path);
-    let motion = Motion::from_joints_file(&joints_path).unwrap();
-    let config = RunConfig {
+    let (outcome, report) = follow_the_clip(&RunConfig {
         playback: esfp::pipeline::Playback::Fit,
         ..RunConfig::default()
-    };
-    let log_path = dir.path().join("wave_fit.gcode");
-    let recorder = RecorderSink::create(&log_path).unwrap();
-    let mut session = Session::new(
-        SessionConfig::default(),
-        twin_sink().unwrap(),
-        vec![Box::new(recorder) as Box<dyn Sink>],
-        Clock::simulated(),
-    );
-    let mut outcome = run_motion(&motion, &config, &mut session, &AtomicBool::new(false));
-    drop(session);
-    let report = check_log_with_twin(&log_path).unwrap();
-    outcome.summary.apply_twin_check(&report);
+    });
     let summary = &outcome.summary;
     assert_eq!(summary.end, EndReason::Finished, "{summary:?}");
     eprintln!(

@@ -1,5 +1,6 @@
 //! `esfp run` as users type it: a joint file in, a summary JSON and a command log out, clear failures.
 
+use std::ffi::OsString;
 use std::path::Path;
 use std::process::Command;
 
@@ -195,17 +196,25 @@ fn quick_config(dir: &Path) -> std::path::PathBuf {
     path
 }
 
-#[test]
-fn run_real_through_esfp_emulate_sends_what_the_offline_run_sends() {
-    let dir = tempfile::tempdir().unwrap();
-    let joints = dir.path().join("reach.json");
-    write_joints(&joints);
-    let config = quick_config(dir.path());
+/// What [`offline_then_real`] leaves behind.
+struct OfflineAndReal {
+    /// Kept alive until the caller has read the summary (it names the pty).
+    emulate: Emulate,
+    offline_log: std::path::PathBuf,
+    real_log: std::path::PathBuf,
+    summary_path: std::path::PathBuf,
+    /// The real run's standard error.
+    stderr: String,
+}
 
-    let offline_log = dir.path().join("offline.gcode");
+/// `esfp run INPUT` offline, then the same through `esfp emulate` with `--real` (both with `quick_config`); both
+/// must succeed.
+fn offline_then_real(dir: &Path, input: &[OsString]) -> OfflineAndReal {
+    let config = quick_config(dir);
+    let offline_log = dir.join("offline.gcode");
     let offline = esfp()
-        .args(["run", "--joints"])
-        .arg(&joints)
+        .arg("run")
+        .args(input)
         .arg("--config")
         .arg(&config)
         .arg("--log")
@@ -219,11 +228,11 @@ fn run_real_through_esfp_emulate_sends_what_the_offline_run_sends() {
     );
 
     let emulate = Emulate::start();
-    let real_log = dir.path().join("real.gcode");
-    let summary_path = dir.path().join("real.json");
+    let real_log = dir.join("real.gcode");
+    let summary_path = dir.join("real.json");
     let real = esfp()
-        .args(["run", "--joints"])
-        .arg(&joints)
+        .arg("run")
+        .args(input)
         .arg("--config")
         .arg(&config)
         .args(["--real", &emulate.path, "--log"])
@@ -232,11 +241,30 @@ fn run_real_through_esfp_emulate_sends_what_the_offline_run_sends() {
         .arg(&summary_path)
         .output()
         .unwrap();
-    assert!(
-        real.status.success(),
-        "{}",
-        String::from_utf8_lossy(&real.stderr)
-    );
+    let stderr = String::from_utf8_lossy(&real.stderr).into_owned();
+    assert!(real.status.success(), "{stderr}");
+    OfflineAndReal {
+        emulate,
+        offline_log,
+        real_log,
+        summary_path,
+        stderr,
+    }
+}
+
+#[test]
+fn run_real_through_esfp_emulate_sends_what_the_offline_run_sends() {
+    let dir = tempfile::tempdir().unwrap();
+    let joints = dir.path().join("reach.json");
+    write_joints(&joints);
+    let input = [OsString::from("--joints"), joints.into_os_string()];
+    let OfflineAndReal {
+        emulate,
+        offline_log,
+        real_log,
+        summary_path,
+        ..
+    } = offline_then_real(dir.path(), &input);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
     assert_eq!(summary["device"], format!("serial {}", emulate.path));
@@ -326,39 +354,18 @@ fn run_real_from_images_estimates_first_then_sends_what_the_offline_run_sends() 
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let config = quick_config(dir.path());
-    let offline_log = dir.path().join("offline.gcode");
-    let offline = esfp()
-        .args(["run", "--quiet", "--images"])
-        .arg(&photos)
-        .arg("--config")
-        .arg(&config)
-        .arg("--log")
-        .arg(&offline_log)
-        .output()
-        .unwrap();
-    assert!(
-        offline.status.success(),
-        "{}",
-        String::from_utf8_lossy(&offline.stderr)
-    );
-
-    let emulate = Emulate::start();
-    let real_log = dir.path().join("real.gcode");
-    let summary_path = dir.path().join("real.json");
-    let real = esfp()
-        .args(["run", "--quiet", "--images"])
-        .arg(&photos)
-        .arg("--config")
-        .arg(&config)
-        .args(["--real", &emulate.path, "--log"])
-        .arg(&real_log)
-        .arg("--json")
-        .arg(&summary_path)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&real.stderr);
-    assert!(real.status.success(), "{stderr}");
+    let input = [
+        OsString::from("--quiet"),
+        OsString::from("--images"),
+        photos.into_os_string(),
+    ];
+    let OfflineAndReal {
+        emulate,
+        offline_log,
+        real_log,
+        summary_path,
+        stderr,
+    } = offline_then_real(dir.path(), &input);
     assert!(stderr.contains("now following them on"), "{stderr}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
