@@ -1,0 +1,34 @@
+//! The integration tests: one binary (linking MuJoCo, ONNX Runtime and rerun once instead of once per file), one
+//! module per area. Run one area with `cargo test --test it twin_emulator::`, one test by its name.
+
+mod bad_input_cli;
+mod bad_input_protocol;
+mod bad_input_video;
+mod benchmark_cli;
+mod benchmark_motion;
+mod config_file;
+mod demo_chain;
+mod emulator_fuzz;
+mod emulator_pty;
+mod emulator_transcript;
+mod estimate_inputs;
+mod estimate_reference;
+mod fuzz_targets;
+mod hpstm_noise_parity;
+mod hpstm_parity;
+mod kinematics;
+mod native;
+mod record_readback;
+mod record_report;
+mod retarget_props;
+mod run_bvh;
+mod run_cli;
+mod run_twin;
+mod run_video_nobody;
+mod soak;
+mod stream_pty;
+mod twin_emulator;
+mod twin_model;
+mod twin_render;
+mod twin_warnings;
+mod util;
