@@ -16,8 +16,13 @@ fn main() {
             library.display()
         ));
     }
+    // The canonical path, so that the same library gives the same instruction however the variable spells it
+    // (an instruction that changes between builds would make every build rerun this script and the crate).
     let dir = dir.canonicalize().unwrap_or(dir);
-    println!("cargo::rerun-if-changed={}", library.display());
+    println!(
+        "cargo::rerun-if-changed={}",
+        dir.join("libmujoco.so").display()
+    );
     println!("cargo::rustc-link-arg=-Wl,-rpath,{}", dir.display());
 }
 
