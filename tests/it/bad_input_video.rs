@@ -13,11 +13,11 @@ const VIDEO: &str = concat!(
 
 fn ready() -> bool {
     if !Path::new(VIDEO).exists() {
-        eprintln!("SKIPPED: {VIDEO} is missing");
+        crate::util::skip(&format!("{VIDEO} is missing"));
         return false;
     }
     if esfp::native::model_file("pose_landmark_full.onnx").is_err() {
-        eprintln!("SKIPPED: the BlazePose models are missing (run scripts/setup)");
+        crate::util::skip("the BlazePose models are missing (run scripts/setup)");
         return false;
     }
     true

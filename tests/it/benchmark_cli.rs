@@ -16,7 +16,7 @@ fn esfp() -> Command {
 fn eval_writes_the_report_schema_and_ranks_savgol_below_noisy() {
     let clip = Path::new(SUBSET).join("dataset-2_walk_normal_001.bvh");
     if !clip.is_file() {
-        eprintln!("SKIPPED: {} is missing", clip.display());
+        crate::util::skip(&format!("{} is missing", clip.display()));
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -128,7 +128,7 @@ fn a_malformed_clip_or_unknown_method_fails_cleanly() {
 #[test]
 fn dataset_export_writes_a_numpy_array_and_its_index() {
     if !Path::new(SUBSET).is_dir() {
-        eprintln!("SKIPPED: {SUBSET} is missing");
+        crate::util::skip(&format!("{SUBSET} is missing"));
         return;
     }
     // The export reads (and on first use extracts) the dataset-2 archive; two clips keep it quick after that.
@@ -149,9 +149,7 @@ fn dataset_export_writes_a_numpy_array_and_its_index() {
         .unwrap();
     if !output.status.success() {
         let stderr = String::from_utf8_lossy(&output.stderr);
-        assert!(!stderr.contains("panicked"), "{stderr}");
-        eprintln!("SKIPPED: dataset export could not run here: {stderr}");
-        return;
+        panic!("esfp dataset export failed on data that is present: {stderr}");
     }
     let index: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("test.json")).unwrap())

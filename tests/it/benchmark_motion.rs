@@ -14,7 +14,7 @@ fn subset_file(name: &str) -> Option<PathBuf> {
     if path.is_file() {
         Some(path)
     } else {
-        eprintln!("SKIPPED: {} is missing", path.display());
+        crate::util::skip(&format!("{} is missing", path.display()));
         None
     }
 }
@@ -142,7 +142,7 @@ fn bvh_forward_kinematics_matches_offsets_at_rest() {
 fn other_rigs_load_at_30_fps_with_rigid_bones() {
     let raw = Path::new(DATA).join("mocap/cmu/cmu_01_01_raw31.bvh");
     if !raw.is_file() {
-        eprintln!("SKIPPED: {} is missing", raw.display());
+        crate::util::skip(&format!("{} is missing", raw.display()));
         return;
     }
     let clip = motion::load_bvh(&raw).unwrap();
@@ -177,10 +177,10 @@ fn cc_base_clips_are_upright_and_rigid_when_extracted() {
     let folder =
         esfp::native::shared_cache_dir().join("mocap/IClone-CMU-Mocap_subjects01-07_CCBase");
     let Ok(files) = motion::bvh_files(&folder) else {
-        eprintln!(
-            "SKIPPED: {} is not extracted yet (`esfp dataset export --split train` does it)",
+        crate::util::skip(&format!(
+            "{} is not extracted yet (`esfp dataset export --split train` does it)",
             folder.display()
-        );
+        ));
         return;
     };
     for file in files.iter().take(3) {

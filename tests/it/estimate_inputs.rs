@@ -113,7 +113,7 @@ fn a_camera_without_camera_support_or_device_is_refused() {
 #[test]
 fn a_truncated_video_yields_the_decodable_frames_and_a_warning() {
     if !Path::new(VIDEO).exists() {
-        eprintln!("SKIPPED: {VIDEO} is missing");
+        crate::util::skip(&format!("{VIDEO} is missing"));
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -156,8 +156,8 @@ fn a_truncated_video_yields_the_decodable_frames_and_a_warning() {
 #[test]
 fn a_video_without_a_person_gives_explicit_no_pose_frames() {
     if !ffmpeg_available() {
-        eprintln!(
-            "SKIPPED: the ffmpeg command line is not installed (needed to make the test pattern)"
+        crate::util::skip(
+            "the ffmpeg command line is not installed (needed to make the test pattern)",
         );
         return;
     }
@@ -303,8 +303,8 @@ fn romp_backend_loads_and_decodes_a_model_of_the_expected_signature() {
     use esfp::estimate::romp::{RompConfig, RompModel};
     use esfp::estimate::source::Frame;
     let Some(stub) = romp_stub() else {
-        eprintln!(
-            "SKIPPED: no convert venv with `onnx` (scripts/setup makes it) to build the ROMP stub"
+        crate::util::skip(
+            "no convert venv with `onnx` (scripts/setup makes it) to build the ROMP stub",
         );
         return;
     };

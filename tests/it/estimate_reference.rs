@@ -47,7 +47,7 @@ fn world_difference_mm(ours: &PoseLandmarks, reference: &Value) -> f64 {
 #[test]
 fn video_matches_mediapipe() {
     if !std::path::Path::new(VIDEO).exists() {
-        eprintln!("SKIPPED: {VIDEO} is missing");
+        crate::util::skip(&format!("{VIDEO} is missing"));
         return;
     }
     let fixture = fixture();
@@ -163,7 +163,7 @@ fn per_frame_pipeline_and_tracking_step_match_mediapipe_given_its_roi() {
     use esfp::estimate::blazepose::landmarks::{AUX_CENTRE, AUX_SCALE};
     use esfp::estimate::blazepose::{LandmarkModel, open_session};
     if !std::path::Path::new(VIDEO).exists() {
-        eprintln!("SKIPPED: {VIDEO} is missing");
+        crate::util::skip(&format!("{VIDEO} is missing"));
         return;
     }
     let fixture = fixture();

@@ -243,8 +243,8 @@ fn a_file_that_is_not_a_recording_is_refused_with_its_name() {
 #[test]
 fn the_rerun_cli_verifies_a_recording() {
     let Some(cli) = rerun_cli() else {
-        eprintln!(
-            "SKIPPED: no rerun CLI (run `ESFP_SETUP_RERUN=1 scripts/setup` or set ESFP_RERUN to the executable)"
+        crate::util::skip(
+            "no rerun CLI (run `ESFP_SETUP_RERUN=1 scripts/setup` or set ESFP_RERUN to the executable)",
         );
         return;
     };

@@ -39,7 +39,7 @@ fn font_present() -> bool {
     let present = std::env::var_os("ESFP_FONT").is_some()
         || Path::new("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf").is_file();
     if !present {
-        eprintln!("SKIPPED: no DejaVu Sans (apt install fonts-dejavu-core, or scripts/setup)");
+        crate::util::skip("no DejaVu Sans (apt install fonts-dejavu-core, or scripts/setup)");
     }
     present
 }

@@ -84,7 +84,9 @@ fn follow_the_clip(config: &RunConfig) -> (RunOutcome, ReplayReport) {
 #[test]
 fn the_twin_follows_a_waving_clip_within_5_mm() {
     if !Path::new(CLIP).exists() {
-        eprintln!("SKIPPED: {CLIP} is missing; the tracking measurement did not run");
+        crate::util::skip(&format!(
+            "{CLIP} is missing; the tracking measurement did not run"
+        ));
         return;
     }
     let (outcome, report) = follow_the_clip(&RunConfig::default());
@@ -153,7 +155,9 @@ fn the_twin_follows_a_waving_clip_within_5_mm() {
 #[test]
 fn with_playback_fit_the_tool_traces_the_reachable_mapped_wrist_within_5_mm() {
     if !Path::new(CLIP).exists() {
-        eprintln!("SKIPPED: {CLIP} is missing; the tracking measurement did not run");
+        crate::util::skip(&format!(
+            "{CLIP} is missing; the tracking measurement did not run"
+        ));
         return;
     }
     let (outcome, report) = follow_the_clip(&RunConfig {

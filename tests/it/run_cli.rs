@@ -340,8 +340,8 @@ fn test_photos() -> Option<std::path::PathBuf> {
     if !photos.join("astronaut.png").exists()
         || esfp::native::model_file("pose_landmark_full.onnx").is_err()
     {
-        eprintln!(
-            "SKIPPED: the test photos or the BlazePose models are missing (run scripts/setup)"
+        crate::util::skip(
+            "the test photos or the BlazePose models are missing (run scripts/setup)",
         );
         return None;
     }

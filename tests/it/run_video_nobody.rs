@@ -23,7 +23,7 @@ fn a_video_without_a_person_only_goes_home() {
         .arg(&video)
         .status();
     if !made.is_ok_and(|s| s.success()) {
-        eprintln!("SKIPPED: the ffmpeg command-line tool is needed to make the test pattern");
+        crate::util::skip("the ffmpeg command-line tool is needed to make the test pattern");
         return;
     }
     let json = dir.path().join("run.json");
@@ -38,7 +38,7 @@ fn a_video_without_a_person_only_goes_home() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     if stderr.contains("scripts/setup") {
-        eprintln!("SKIPPED: the BlazePose models are not installed: {stderr}");
+        crate::util::skip(&format!("the BlazePose models are not installed: {stderr}"));
         return;
     }
     assert!(output.status.success(), "{stderr}");

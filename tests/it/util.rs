@@ -31,7 +31,9 @@ pub fn model(name: &str) -> Option<PathBuf> {
     match esfp::native::model_file(name) {
         Ok(path) => Some(path),
         Err(error) => {
-            skip(&format!("the model {name} is missing ({error}; run scripts/setup)"));
+            skip(&format!(
+                "the model {name} is missing ({error}; run scripts/setup)"
+            ));
             None
         }
     }
