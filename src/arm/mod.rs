@@ -8,6 +8,7 @@ pub mod kinematics;
 pub mod link;
 pub mod safety;
 pub mod session;
+pub mod soak;
 pub mod stream;
 
 pub use command::{ArmCommand, ErrorCode, Reply};
