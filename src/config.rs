@@ -315,8 +315,37 @@ const KEY_DOCS: &[(&str, &str)] = &[
         "Which arm of the performer drives the robot: right or left.",
     ),
     (
+        "retarget.mapping",
+        "workspace: the performer's whole reach maps per axis onto an ellipsoid inside the reachable set (no \
+         clipping); affine: rotated, scaled by robot_reach_mm / arm length, offset, projected where outside.",
+    ),
+    (
+        "retarget.boundary_margin_mm",
+        "How far the workspace mapping keeps from the reachable set's boundary, mm.",
+    ),
+    (
+        "retarget.min_tool_height_mm",
+        "Lowest tool height the workspace mapping uses (the desk top is 0), mm.",
+    ),
+    (
+        "retarget.amplitude",
+        "Workspace mapping: motion faster than max_speed_mm_s is shrunk around its running centre.",
+    ),
+    (
+        "retarget.amplitude.floor",
+        "Smallest amplitude gain (1 = always full size, the gain off).",
+    ),
+    (
+        "retarget.amplitude.adapt_time_s",
+        "Time constant of the gain and of the speed estimate it follows, s.",
+    ),
+    (
+        "retarget.amplitude.centre_time_s",
+        "Time constant of the running centre the motion is shrunk around, s.",
+    ),
+    (
         "retarget.robot_reach_mm",
-        "L_r: the robot distance a fully stretched human arm maps to, mm.",
+        "Affine mapping: L_r, the robot distance a fully stretched human arm maps to, mm.",
     ),
     (
         "retarget.fallback_scale_mm_per_m",
@@ -357,7 +386,7 @@ const KEY_DOCS: &[(&str, &str)] = &[
     ),
     (
         "retarget.calibration.offset_in_robot_mm",
-        "Added after rotating and scaling, robot frame, mm.",
+        "Affine mapping: added after rotating and scaling, robot frame, mm.",
     ),
     ("retarget.wrist", "The wrist servo."),
     (

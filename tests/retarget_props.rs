@@ -221,3 +221,134 @@ fn a_burst_of_high_variance_frames_produces_no_large_motion() {
         "a moderately unsure estimate still moves the arm"
     );
 }
+
+/// A unit vector from two angles.
+fn direction(azimuth: f64, elevation: f64) -> Vector3<f64> {
+    Vector3::new(
+        elevation.cos() * azimuth.cos(),
+        elevation.cos() * azimuth.sin(),
+        elevation.sin(),
+    )
+}
+
+/// One arm of a body of the given segment lengths, pointing its upper arm and forearm along two directions.
+fn arm_pose(
+    shoulder: Vector3<f64>,
+    upper_m: f64,
+    forearm_m: f64,
+    upper: (f64, f64),
+    fore: (f64, f64),
+) -> Pose {
+    let mut pose = [Vector3::zeros(); JOINT_COUNT];
+    let elbow = shoulder + direction(upper.0, upper.1) * upper_m;
+    let wrist = elbow + direction(fore.0, fore.1) * forearm_m;
+    pose[joint::RIGHT_SHOULDER] = shoulder;
+    pose[joint::RIGHT_ELBOW] = elbow;
+    pose[joint::RIGHT_WRIST] = wrist;
+    pose[joint::RIGHT_HAND] = wrist + direction(fore.0, fore.1) * 0.08;
+    pose
+}
+
+fn angles() -> impl Strategy<Value = (f64, f64)> {
+    (-3.2..3.2_f64, -1.57..1.57_f64)
+}
+
+fn body() -> impl Strategy<Value = ([f64; 3], f64, f64)> {
+    // Shoulder anywhere near a standing person's, segments from a child's to a tall adult's.
+    (
+        [-1.0..1.0_f64, -1.0..1.0, 0.8..1.8],
+        0.15..0.45_f64,
+        0.15..0.45_f64,
+    )
+}
+
+/// `margin` from the boundary: the point pushed that far along each axis either way is still reachable.
+fn reachable_with_margin(kinematics: &Kinematics, p: &Vector3<f64>, margin: f64) -> bool {
+    let pushes = [
+        Vector3::zeros(),
+        Vector3::x(),
+        -Vector3::x(),
+        Vector3::y(),
+        -Vector3::y(),
+        Vector3::z(),
+        -Vector3::z(),
+    ];
+    pushes
+        .iter()
+        .all(|push| kinematics.is_reachable(&(p + push * margin)))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+
+    /// The default (`workspace`) mapping: any pose of any body size maps inside the reachable set, a margin from
+    /// its boundary and above the desk, without projection.
+    #[test]
+    fn workspace_targets_of_random_poses_and_bodies_are_reachable_with_the_margin(
+        (shoulder, upper_m, forearm_m) in body(),
+        poses in prop::collection::vec((angles(), angles()), 1..40),
+        rotation in calibration(),
+    ) {
+        let kinematics = Kinematics::new(EndEffector::Normal);
+        let mut config = RetargetConfig::default();
+        config.calibration.robot_from_human = rotation;
+        // The fit guarantees the margin at its probes; between them and after rounding a little less is certain.
+        let margin = config.boundary_margin_mm * 0.8;
+        let floor = config.min_tool_height_mm;
+        let mut retargeter = Retargeter::new(config, kinematics).unwrap();
+        for (upper, fore) in &poses {
+            let pose = arm_pose(Vector3::from(shoulder), upper_m, forearm_m, *upper, *fore);
+            let tick = retargeter.tick(Some(ArmObservation { joints_in_human: &pose, covariance_in_human_m2: None }));
+            let mapped = tick.mapped_in_robot_mm.unwrap();
+            prop_assert!(!tick.clipped, "clipped {mapped}");
+            prop_assert!(reachable_with_margin(&kinematics, &mapped, margin), "{mapped} not {margin} mm inside");
+            prop_assert!(mapped.z >= floor + margin, "{mapped} below the floor");
+            if let Some(command) = tick.command {
+                prop_assert!(kinematics.is_reachable(&command.position_in_robot_mm));
+            }
+        }
+    }
+
+    /// Moving the wrist along any robot axis (after a random history, which sets the running centre, the gain
+    /// and the arm length) never moves the mapped target the other way along that axis, in either mode.
+    #[test]
+    fn moving_the_wrist_along_an_axis_never_moves_the_target_the_other_way(
+        (shoulder, upper_m, forearm_m) in body(),
+        history in prop::collection::vec((angles(), angles()), 0..30),
+        now in (angles(), angles()),
+        axis in 0..3_usize,
+        shift_m in 0.0..0.4_f64,
+        rotation in calibration(),
+        affine in any::<bool>(),
+    ) {
+        let kinematics = Kinematics::new(EndEffector::Normal);
+        let mut config = RetargetConfig::default();
+        if affine {
+            config.mapping = esfp::retarget::MappingMode::Affine;
+        }
+        let robot_from_human = rotation.matrix();
+        config.calibration.robot_from_human = rotation;
+        let mut retargeter = Retargeter::new(config, kinematics).unwrap();
+        let shoulder = Vector3::from(shoulder);
+        for (upper, fore) in &history {
+            let pose = arm_pose(shoulder, upper_m, forearm_m, *upper, *fore);
+            retargeter.tick(Some(ArmObservation { joints_in_human: &pose, covariance_in_human_m2: None }));
+        }
+        let pose = arm_pose(shoulder, upper_m, forearm_m, now.0, now.1);
+        let mut moved = pose;
+        // The human-frame displacement that is `shift_m` along the robot axis.
+        let along_robot_axis = robot_from_human.try_inverse().unwrap() * Vector3::ith(axis, shift_m);
+        moved[joint::RIGHT_WRIST] += along_robot_axis;
+        moved[joint::RIGHT_HAND] += along_robot_axis;
+        let mut other = retargeter.clone();
+        let here = retargeter
+            .tick(Some(ArmObservation { joints_in_human: &pose, covariance_in_human_m2: None }))
+            .mapped_in_robot_mm
+            .unwrap();
+        let there = other
+            .tick(Some(ArmObservation { joints_in_human: &moved, covariance_in_human_m2: None }))
+            .mapped_in_robot_mm
+            .unwrap();
+        prop_assert!(there[axis] >= here[axis] - 1e-6, "axis {axis}: {here} -> {there}");
+    }
+}

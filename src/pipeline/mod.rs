@@ -280,7 +280,7 @@ impl RunConfig {
             return 1.0;
         }
         let Ok(mut dry_run) = Retargeter::new(
-            self.retarget.clone(),
+            self.retarget.full_size(),
             Kinematics::new(crate::arm::kinematics::EndEffector::Normal),
         ) else {
             return 1.0;
@@ -363,6 +363,10 @@ pub struct RunSummary {
     pub twin_rejected_e22: Option<u64>,
     pub stop: StopReport,
     pub identity: ArmIdentity,
+    /// `clipped_fraction`, `wrist_tool_correlation` (per axis), `amplitude_gain_mean`, `visited_volume_fraction`:
+    /// see `retarget::metrics`.
+    #[serde(flatten)]
+    pub mapping: crate::retarget::metrics::MappingSummary,
 }
 
 impl RunSummary {
@@ -498,7 +502,10 @@ pub fn run_motion_observed(
     let mut tracking = Vec::new();
     let mut latencies_ms = Vec::new();
     let retargeter = Retargeter::new(
-        config.retarget.clone(),
+        match config.playback {
+            Playback::Fit => config.retarget.full_size(),
+            Playback::Realtime => config.retarget.clone(),
+        },
         Kinematics::new(crate::arm::kinematics::EndEffector::Normal),
     );
     // A setting that cannot be used ends the run before the arm is touched.
@@ -642,6 +649,7 @@ fn stream_motion(
     // The last move sent, to compare the tool with one tick later.
     let mut last_move: Option<Vector3<f64>> = None;
     let mut last_mapped: Option<Vector3<f64>> = None;
+    let mut mapping_trace = crate::retarget::metrics::MappingTrace::new(tick_s);
     let mut k = 0_u64;
     while k < ticks + lead_in_ticks {
         if interrupted.load(Ordering::SeqCst) {
@@ -686,6 +694,8 @@ fn stream_motion(
         let (frame_index, sampled) = motion.at((motion_tick as f64 * tick_s * speed) * motion.fps);
         let frame: Option<&HumanFrame> = (*sampled).as_ref();
         let tick = retargeter.tick(frame.map(HumanFrame::observation));
+        let tool_at_tick = session.twin_tool_in_robot_mm().map(Vector3::from);
+        mapping_trace.record(&tick, tool_at_tick, !leading_in);
         last_mapped = tick
             .mapped_in_robot_mm
             .filter(|_| !tick.clipped && !leading_in);
@@ -762,6 +772,7 @@ fn stream_motion(
         }
         k += 1;
     }
+    summary.mapping = mapping_trace.summary(retargeter.reach(), retargeter.workspace());
     session.drain()?;
     let now = session.clock().now_s();
     session.clock_mut().wait_until(now + SETTLE_S);

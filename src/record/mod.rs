@@ -15,6 +15,8 @@ pub mod blueprint;
 pub mod inspect;
 pub mod paths;
 pub mod plot;
+pub mod reach_boundary;
+pub mod reach_plot;
 pub mod report;
 #[cfg(feature = "record")]
 mod writer;

@@ -35,6 +35,8 @@ pub const ROBOT_GOAL: &str = "robot/goal";
 /// The twin's tool point, and its trail.
 pub const ROBOT_TOOL: &str = "robot/tool";
 pub const ROBOT_TOOL_TRAIL: &str = "robot/tool_trail";
+/// The boundary of the firmware's reachable set (static line strips, logged once).
+pub const ROBOT_REACHABLE: &str = "robot/reachable";
 
 /// The downscaled input frame and the 2-D landmarks drawn on it.
 pub const VIDEO: &str = "video";

@@ -42,7 +42,7 @@ fn font_path() -> Option<PathBuf> {
 }
 
 /// Registers the font once for the whole process.
-fn ensure_font() -> Result<(), RecordError> {
+pub(super) fn ensure_font() -> Result<(), RecordError> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     let outcome = REGISTERED.get_or_init(|| {
         let path = font_path().ok_or_else(|| {
@@ -64,7 +64,7 @@ fn ensure_font() -> Result<(), RecordError> {
     })
 }
 
-fn plot_error(path: &Path) -> impl Fn(String) -> RecordError + '_ {
+pub(super) fn plot_error(path: &Path) -> impl Fn(String) -> RecordError + '_ {
     move |message| RecordError::Plot {
         path: path.to_path_buf(),
         message,
@@ -90,7 +90,7 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (low - margin, high + margin)
 }
 
-fn write_png(buffer: Vec<u8>, size: (u32, u32), path: &Path) -> Result<(), RecordError> {
+pub(super) fn write_png(buffer: Vec<u8>, size: (u32, u32), path: &Path) -> Result<(), RecordError> {
     let image =
         image::RgbImage::from_raw(size.0, size.1, buffer).ok_or_else(|| RecordError::Plot {
             path: path.to_path_buf(),

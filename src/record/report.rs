@@ -213,6 +213,7 @@ pub fn write_run_report(
     let _ = writeln!(text, "![tracking]({TRACKING_PLOT})\n");
     text.push_str("## Tracking error\n\n");
     let _ = writeln!(text, "![error distribution]({ERROR_HISTOGRAM})");
+    super::reach_plot::write(&dir, summary, series, &mut text)?;
     let path = dir.join(REPORT_FILE);
     write_text(&path, &text)?;
     Ok(path)

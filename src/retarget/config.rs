@@ -159,12 +159,61 @@ impl Default for UncertaintyConfig {
     }
 }
 
+/// How the performer's arm-relative wrist becomes a tool target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum MappingMode {
+    /// The performer's whole reach (the ball of their arm's length around the shoulder, turned by the calibration)
+    /// is mapped per axis onto the largest axis-aligned ellipsoid inside the firmware's reachable set (kept
+    /// `boundary_margin_mm` from its boundary and above `min_tool_height_mm`): reachable by construction,
+    /// monotone along every axis, and shrunk around its running centre when it is faster than the arm
+    /// (`[retarget.amplitude]`). `robot_reach_mm` and the calibration's offset are not used.
+    #[default]
+    Workspace,
+    /// The reference system's mapping: rotated, scaled by `robot_reach_mm` / arm length, offset, and projected
+    /// onto the reachable set where it falls outside (the arm then stops at the boundary).
+    Affine,
+}
+
+/// The amplitude gain of the `workspace` mapping: when the mapped motion is faster than `max_speed_mm_s`, it is
+/// shrunk around its running centre (rather than trailed), so the tool traces the same shape in time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AmplitudeConfig {
+    /// The smallest gain (1 = full size); 1 turns the gain off. Default 0.4.
+    pub floor: f64,
+    /// Time constant of the gain's adaptation and of the speed estimate it follows, s. Default 1.5.
+    pub adapt_time_s: f64,
+    /// Time constant of the running centre the motion is shrunk around, s. Default 3.
+    pub centre_time_s: f64,
+}
+
+impl Default for AmplitudeConfig {
+    fn default() -> Self {
+        AmplitudeConfig {
+            floor: 0.4,
+            adapt_time_s: 1.5,
+            centre_time_s: 3.0,
+        }
+    }
+}
+
 /// All retargeting settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RetargetConfig {
     /// Which arm drives the robot. Default right.
     pub arm: HumanArm,
+    /// `workspace` (default) or `affine` (see [`MappingMode`]).
+    pub mapping: MappingMode,
+    /// How far the `workspace` mapping keeps from the reachable set's boundary, mm. Default 5: the firmware's
+    /// float32 rounding and its straight-path check then never reject a step.
+    pub boundary_margin_mm: f64,
+    /// The lowest tool height the `workspace` mapping uses, robot frame, mm. Default 0: the desk top the arm
+    /// stands on.
+    pub min_tool_height_mm: f64,
+    pub amplitude: AmplitudeConfig,
     pub calibration: Calibration,
     /// L_r: the robot distance that a fully stretched human arm maps to, mm. Default 300. The reference system used
     /// 400, which puts a stretched arm beyond the firmware's reach (about 360 mm at best) in most directions; on
@@ -194,6 +243,10 @@ impl Default for RetargetConfig {
     fn default() -> Self {
         RetargetConfig {
             arm: HumanArm::Right,
+            mapping: MappingMode::Workspace,
+            boundary_margin_mm: 5.0,
+            min_tool_height_mm: 0.0,
+            amplitude: AmplitudeConfig::default(),
             calibration: Calibration::default(),
             robot_reach_mm: 300.0,
             fallback_scale_mm_per_m: 180.0,
@@ -227,6 +280,8 @@ pub enum ConfigError {
         "retarget.uncertainty.hold_trace_m2 ({hold}) must be larger than slow_trace_m2 ({slow})"
     )]
     UncertaintyOrder { slow: f64, hold: f64 },
+    #[error(transparent)]
+    Workspace(#[from] super::workspace::WorkspaceError),
 }
 
 /// Highest command rate the arm's serial link and planner keep up with (the reference system's 60 Hz).
@@ -276,6 +331,26 @@ impl RetargetConfig {
         )?;
         check_range("max_speed_mm_s", self.max_speed_mm_s, 1.0, 2000.0)?;
         check_range("deadband_mm", self.deadband_mm, 0.0, 50.0)?;
+        check_range("boundary_margin_mm", self.boundary_margin_mm, 0.0, 50.0)?;
+        check_range(
+            "min_tool_height_mm",
+            self.min_tool_height_mm,
+            -1000.0,
+            1000.0,
+        )?;
+        check_range("amplitude.floor", self.amplitude.floor, 0.05, 1.0)?;
+        check_range(
+            "amplitude.adapt_time_s",
+            self.amplitude.adapt_time_s,
+            0.05,
+            60.0,
+        )?;
+        check_range(
+            "amplitude.centre_time_s",
+            self.amplitude.centre_time_s,
+            0.05,
+            600.0,
+        )?;
         for (key, value) in [
             ("home_in_robot_mm", &self.home_in_robot_mm),
             (
@@ -341,6 +416,18 @@ impl RetargetConfig {
     /// Seconds between commands.
     pub fn tick_s(&self) -> f64 {
         1.0 / self.command_rate_hz
+    }
+
+    /// The same settings with the amplitude gain off (full size), for `playback = "fit"`, which slows the motion
+    /// down instead of shrinking it.
+    pub fn full_size(&self) -> RetargetConfig {
+        RetargetConfig {
+            amplitude: AmplitudeConfig {
+                floor: 1.0,
+                ..self.amplitude.clone()
+            },
+            ..self.clone()
+        }
     }
 
     /// The longest step between two consecutive commands, mm.

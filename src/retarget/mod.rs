@@ -1,21 +1,32 @@
 //! Pose mapping: one arm of the performer → a uArm tool target, once per command tick.
 //!
-//! v = wrist − shoulder (human frame, m) is turned into the robot frame by the calibration's rotation, scaled by
-//! λ = L_r / (upper arm + forearm) (estimated online, smoothed, with a fallback), shifted by the offset, and
-//! projected onto the set of points the firmware accepts. The command then moves from the last command towards
-//! that goal by at most the speed limit × tick (less when the estimate is uncertain), and not at all when the
-//! change is inside the deadband. The wrist servo follows the hand's heading about the vertical axis.
+//! v = wrist − shoulder (human frame, m) is turned into the robot frame by the calibration's rotation and then,
+//! by the configured [`MappingMode`]:
+//! - `workspace` (default): divided by the arm length (upper arm + forearm, estimated online, smoothed, with a
+//!   fallback), so the performer's whole reach is the unit ball, which [`workspace::Workspace`] maps per axis
+//!   onto an ellipsoid inside the reachable set; when that motion is faster than the speed limit,
+//!   [`amplitude::AmplitudeGain`] shrinks it around its running centre first;
+//! - `affine`: scaled by λ = L_r / arm length, shifted by the offset, and projected onto the set of points the
+//!   firmware accepts.
+//!
+//! The command then moves from the last command towards that goal by at most the speed limit × tick (less when
+//! the estimate is uncertain), and not at all when the change is inside the deadband. The wrist servo follows the
+//! hand's heading about the vertical axis.
 
+pub mod amplitude;
 pub mod config;
+pub mod metrics;
 pub mod reach;
+pub mod workspace;
 
 use nalgebra::{Matrix3, Vector3};
 
 pub use config::{
-    ArmJoints, Calibration, ConfigError, HumanArm, RetargetConfig, RobotFromHuman,
-    UncertaintyConfig, WristConfig, WristMode,
+    AmplitudeConfig, ArmJoints, Calibration, ConfigError, HumanArm, MappingMode, RetargetConfig,
+    RobotFromHuman, UncertaintyConfig, WristConfig, WristMode,
 };
 pub use reach::ReachableSet;
+pub use workspace::Workspace;
 
 use crate::arm::command::ArmCommand;
 use crate::skeleton::{JOINT_COUNT, Pose};
@@ -91,8 +102,13 @@ pub struct Tick {
     pub state: TickState,
     /// The command to send, if any.
     pub command: Option<ArmTarget>,
-    /// The scaled, rotated, offset wrist before projection, robot frame, mm.
+    /// The mapped wrist before projection, robot frame, mm: what the arm is asked to follow (for `workspace`,
+    /// after the amplitude gain).
     pub mapped_in_robot_mm: Option<Vector3<f64>>,
+    /// The performer's wrist relative to the shoulder, turned into the robot frame (not scaled), m.
+    pub wrist_in_robot_m: Option<Vector3<f64>>,
+    /// The amplitude gain applied this tick (1 = full size; always 1 for `affine`).
+    pub amplitude_gain: f64,
     /// The goal after projection onto the reachable set, robot frame, mm.
     pub goal_in_robot_mm: Option<Vector3<f64>>,
     /// Whether the projection moved the mapped wrist (it was not reachable).
@@ -117,12 +133,16 @@ pub struct RetargetStats {
 }
 
 /// The streaming retargeter: feed it one observation per command tick.
+#[derive(Clone)]
 pub struct Retargeter<R: ReachableSet> {
     config: RetargetConfig,
     reach: R,
     robot_from_human: Matrix3<f64>,
     joints: ArmJoints,
     arm_length_m: Option<f64>,
+    /// The ellipsoid of the `workspace` mapping (`None` for `affine`).
+    workspace: Option<Workspace>,
+    gain: amplitude::AmplitudeGain,
     commanded_in_robot_mm: Vector3<f64>,
     commanded_wrist_deg: u8,
     stats: RetargetStats,
@@ -137,12 +157,23 @@ impl<R: ReachableSet> Retargeter<R> {
         let joints = config.arm.joints();
         let home = Vector3::from(config.home_in_robot_mm);
         let wrist = config.wrist.fixed_deg.min(180);
+        let workspace = match config.mapping {
+            MappingMode::Workspace => Some(reach.workspace(
+                &home,
+                config.boundary_margin_mm,
+                config.min_tool_height_mm,
+            )?),
+            MappingMode::Affine => None,
+        };
+        let gain = amplitude::AmplitudeGain::new(&config);
         Ok(Retargeter {
             config,
             reach,
             robot_from_human,
             joints,
             arm_length_m: None,
+            workspace,
+            gain,
             commanded_in_robot_mm: home,
             commanded_wrist_deg: wrist,
             stats: RetargetStats::default(),
@@ -170,7 +201,7 @@ impl<R: ReachableSet> Retargeter<R> {
         self.commanded_wrist_deg
     }
 
-    /// λ currently in use, mm per m.
+    /// λ currently in use, mm per m (`affine`).
     pub fn scale_mm_per_m(&self) -> f64 {
         match self.arm_length_m {
             Some(length) => self.config.robot_reach_mm / length,
@@ -178,17 +209,60 @@ impl<R: ReachableSet> Retargeter<R> {
         }
     }
 
-    /// Maps a human-frame pose to the robot frame without projection or limits (for reports and checks).
-    pub fn map_wrist(&self, joints_in_human: &Pose) -> Option<Vector3<f64>> {
+    /// The performer's arm length in use, m: the estimate, or before one the length that makes the fallback scale
+    /// (so that an unknown scale moves the arm little in both modes).
+    pub fn arm_length_m(&self) -> f64 {
+        self.arm_length_m
+            .unwrap_or(self.config.robot_reach_mm / self.config.fallback_scale_mm_per_m)
+    }
+
+    /// The `workspace` mapping's ellipsoid, `None` with `affine`.
+    pub fn workspace(&self) -> Option<&Workspace> {
+        self.workspace.as_ref()
+    }
+
+    /// The performer's wrist relative to the shoulder in the robot frame, m, when the joints are finite.
+    pub fn wrist_in_robot_m(&self, joints_in_human: &Pose) -> Option<Vector3<f64>> {
         let shoulder = joints_in_human.get(self.joints.shoulder)?;
         let wrist = joints_in_human.get(self.joints.wrist)?;
-        let v_in_human_m = wrist - shoulder;
-        if !v_in_human_m.iter().all(|c| c.is_finite()) {
-            return None;
-        }
-        let mapped = self.robot_from_human * v_in_human_m * self.scale_mm_per_m()
-            + self.config.calibration.offset();
+        let v_in_robot_m = self.robot_from_human * (wrist - shoulder);
+        v_in_robot_m
+            .iter()
+            .all(|c| c.is_finite())
+            .then_some(v_in_robot_m)
+    }
+
+    /// Maps a human-frame pose to the robot frame without projection, limits or amplitude gain (for reports and
+    /// checks).
+    pub fn map_wrist(&self, joints_in_human: &Pose) -> Option<Vector3<f64>> {
+        let v_in_robot_m = self.wrist_in_robot_m(joints_in_human)?;
+        let mapped = match &self.workspace {
+            Some(workspace) => workspace.robot_from_reach(&(v_in_robot_m / self.arm_length_m())),
+            None => v_in_robot_m * self.scale_mm_per_m() + self.config.calibration.offset(),
+        };
         mapped.iter().all(|c| c.is_finite()).then_some(mapped)
+    }
+
+    /// The mapped wrist the arm is asked to follow this tick: for `workspace` the reach point after the amplitude
+    /// gain (which this advances by one tick), for `affine` [`Self::map_wrist`].
+    fn follow_target(&mut self, v_in_robot_m: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
+        let mapped = match &self.workspace {
+            Some(workspace) => {
+                let reach = workspace::unit_ball(&(v_in_robot_m / self.arm_length_m()));
+                let (gained, gain) = self.gain.apply(
+                    &reach,
+                    &workspace.semi_axes_mm,
+                    self.config.max_speed_mm_s,
+                    self.config.tick_s(),
+                );
+                (workspace.robot_from_reach(&gained), gain)
+            }
+            None => (
+                v_in_robot_m * self.scale_mm_per_m() + self.config.calibration.offset(),
+                1.0,
+            ),
+        };
+        mapped.0.iter().all(|c| c.is_finite()).then_some(mapped)
     }
 
     /// One command tick.
@@ -198,18 +272,25 @@ impl<R: ReachableSet> Retargeter<R> {
             state,
             command: None,
             mapped_in_robot_mm: None,
+            wrist_in_robot_m: None,
+            amplitude_gain: 1.0,
             goal_in_robot_mm: None,
             clipped: false,
             speed_factor: 0.0,
             scale_mm_per_m: scale,
         };
         let Some(observation) = observation else {
+            self.gain.interrupt();
             return hold(TickState::NoPose, self.scale_mm_per_m());
         };
         self.stats.ticks_with_pose += 1;
         self.update_scale(observation.joints_in_human);
         let scale = self.scale_mm_per_m();
-        let Some(mapped) = self.map_wrist(observation.joints_in_human) else {
+        let wrist_in_robot_m = self.wrist_in_robot_m(observation.joints_in_human);
+        let Some((mapped, amplitude_gain)) =
+            wrist_in_robot_m.and_then(|v| self.follow_target(&v))
+        else {
+            self.gain.interrupt();
             self.stats.invalid_pose += 1;
             return hold(TickState::InvalidPose, scale);
         };
@@ -231,6 +312,8 @@ impl<R: ReachableSet> Retargeter<R> {
             state: TickState::Tracking,
             command: None,
             mapped_in_robot_mm: Some(mapped),
+            wrist_in_robot_m,
+            amplitude_gain,
             goal_in_robot_mm: goal,
             clipped,
             speed_factor,
@@ -549,6 +632,7 @@ mod tests {
         let pose = pose_with_arm([0.0, -0.2, 1.4], [0.3, -0.2, 1.4], [0.6, -0.2, 1.4]);
         let config = RetargetConfig {
             robot_reach_mm: 400.0,
+            mapping: MappingMode::Affine,
             ..RetargetConfig::default()
         };
         let mut r = Retargeter::new(config, Shell).unwrap();
@@ -567,6 +651,7 @@ mod tests {
     fn the_left_arm_is_selectable_and_ignores_the_right() {
         let config = RetargetConfig {
             arm: HumanArm::Left,
+            mapping: MappingMode::Affine,
             ..RetargetConfig::default()
         };
         let r = Retargeter::new(config, Shell).unwrap();
@@ -596,7 +681,10 @@ mod tests {
 
     #[test]
     fn steps_never_exceed_the_speed_limit_and_goal_is_reached() {
-        let config = RetargetConfig::default();
+        let config = RetargetConfig {
+            mapping: MappingMode::Affine,
+            ..RetargetConfig::default()
+        };
         let max_step = config.max_step_mm();
         let mut r = Retargeter::new(config, Shell).unwrap();
         let pose = pose_with_arm([0.0; 3], [0.0, 0.0, 0.3], [0.0, 0.0, 0.6]);
@@ -649,5 +737,24 @@ mod tests {
         }
         let wrist = r.commanded_wrist_deg();
         assert!((175..=180).contains(&wrist), "{wrist}");
+    }
+
+    #[test]
+    fn the_workspace_mapping_puts_the_whole_reach_inside_without_clipping() {
+        let mut r = Retargeter::new(RetargetConfig::default(), Shell).unwrap();
+        let workspace = *r.workspace().unwrap();
+        // Arm stretched straight up (0.3 + 0.3 m): side mounting turns up into robot +y, the reach's pole.
+        let pose = pose_with_arm([0.0; 3], [0.0, 0.0, 0.3], [0.0, 0.0, 0.6]);
+        for _ in 0..200 {
+            let tick = r.tick(Some(ArmObservation {
+                joints_in_human: &pose,
+                covariance_in_human_m2: None,
+            }));
+            assert!(!tick.clipped);
+        }
+        let pole = workspace.centre_in_robot_mm + Vector3::new(0.0, workspace.semi_axes_mm.y, 0.0);
+        assert!((r.commanded_in_robot_mm() - pole).norm() < 1.5, "{pole}");
+        assert!(Shell.contains(&pole));
+        assert_eq!(r.stats().clipped, 0);
     }
 }

@@ -5,6 +5,7 @@
 
 use nalgebra::Vector3;
 
+use super::workspace::{Workspace, WorkspaceError};
 use crate::arm::kinematics::Kinematics;
 
 /// Tool positions the arm accepts, robot frame, mm.
@@ -13,6 +14,15 @@ pub trait ReachableSet {
     fn contains(&self, target_in_robot_mm: &Vector3<f64>) -> bool;
     /// The nearest point the firmware accepts (the point itself when it is reachable).
     fn project(&self, target_in_robot_mm: &Vector3<f64>) -> Vector3<f64>;
+    /// The `workspace` mapping's ellipsoid inside this set (see [`Workspace::fit`]).
+    fn workspace(
+        &self,
+        seed_in_robot_mm: &Vector3<f64>,
+        margin_mm: f64,
+        floor_mm: f64,
+    ) -> Result<Workspace, WorkspaceError> {
+        Workspace::fit(self, seed_in_robot_mm, margin_mm, floor_mm)
+    }
 }
 
 /// The firmware's own reachable set.
@@ -23,6 +33,15 @@ impl ReachableSet for Kinematics {
 
     fn project(&self, target_in_robot_mm: &Vector3<f64>) -> Vector3<f64> {
         self.project_to_reachable(target_in_robot_mm)
+    }
+
+    fn workspace(
+        &self,
+        seed_in_robot_mm: &Vector3<f64>,
+        margin_mm: f64,
+        floor_mm: f64,
+    ) -> Result<Workspace, WorkspaceError> {
+        Workspace::for_kinematics(self, seed_in_robot_mm, margin_mm, floor_mm)
     }
 }
 
