@@ -328,6 +328,10 @@ const KEY_DOCS: &[(&str, &str)] = &[
         "Lowest tool height the workspace mapping uses (the desk top is 0), mm.",
     ),
     (
+        "retarget.max_axis_ratio",
+        "Workspace mapping: longest over shortest semi-axis of the ellipsoid at most (1 keeps shapes in proportion).",
+    ),
+    (
         "retarget.amplitude",
         "Workspace mapping: motion faster than max_speed_mm_s is shrunk around its running centre.",
     ),

@@ -101,7 +101,11 @@ fn row(input: &str, mode: &str, s: &RunSummary) -> String {
 
 /// The default mode's promises on one input.
 fn check_workspace(input: &str, s: &RunSummary) {
-    assert!(s.mapping.clipped_fraction <= 0.02, "{input}: clipped {}", s.mapping.clipped_fraction);
+    assert!(
+        s.mapping.clipped_fraction <= 0.02,
+        "{input}: clipped {}",
+        s.mapping.clipped_fraction
+    );
     assert_eq!(s.rejected_e22, 0, "{input}");
     assert_eq!(s.reach_violations, 0, "{input}");
     for (name, axis) in s.mapping.wrist_tool_correlation.axes() {
@@ -110,9 +114,21 @@ fn check_workspace(input: &str, s: &RunSummary) {
             "{input}: axis {name} correlation {axis:?}"
         );
     }
-    assert!(s.follow_error_mm_mean <= 30.0, "{input}: follow mean {}", s.follow_error_mm_mean);
-    assert!(s.follow_error_mm_p95 <= 80.0, "{input}: follow p95 {}", s.follow_error_mm_p95);
-    assert!(s.mapping.amplitude_gain_mean >= 0.5, "{input}: gain {}", s.mapping.amplitude_gain_mean);
+    assert!(
+        s.follow_error_mm_mean <= 30.0,
+        "{input}: follow mean {}",
+        s.follow_error_mm_mean
+    );
+    assert!(
+        s.follow_error_mm_p95 <= 80.0,
+        "{input}: follow p95 {}",
+        s.follow_error_mm_p95
+    );
+    assert!(
+        s.mapping.amplitude_gain_mean >= 0.5,
+        "{input}: gain {}",
+        s.mapping.amplitude_gain_mean
+    );
 }
 
 #[test]
@@ -133,7 +149,9 @@ fn mapping_modes_side_by_side() {
             checks.push(("wave-right-hand_normal_001", mode, summary));
         }
     }
-    eprintln!("MEASURED mapping benchmark (* = the wrist moves ≤ 5 cm along that axis, not judged):");
+    eprintln!(
+        "MEASURED mapping benchmark (* = the wrist moves ≤ 5 cm along that axis, not judged):"
+    );
     for line in &rows {
         eprintln!("{line}");
     }

@@ -33,7 +33,10 @@ fn stretch_interval(kinematics: &Kinematics, z_mm: f64) -> Option<(f64, f64)> {
         }
         inner
     };
-    Some((refine(first, first - STRETCH_STEP_MM), refine(last, last + STRETCH_STEP_MM)))
+    Some((
+        refine(first, first - STRETCH_STEP_MM),
+        refine(last, last + STRETCH_STEP_MM),
+    ))
 }
 
 /// The strips, in mm; empty where nothing is reachable.
@@ -47,14 +50,23 @@ pub fn boundary_strips() -> Vec<Vec<[f32; 3]>> {
     // Azimuth from +x, towards +y; the base covers −90°…90° (B = 0°…180°).
     let at = |stretch: f64, azimuth_deg: f64, z: f64| {
         let a = azimuth_deg.to_radians();
-        [(stretch * a.cos()) as f32, (stretch * a.sin()) as f32, z as f32]
+        [
+            (stretch * a.cos()) as f32,
+            (stretch * a.sin()) as f32,
+            z as f32,
+        ]
     };
     let mut strips = Vec::new();
     for azimuth in [-90.0, -45.0, 0.0, 45.0, 90.0] {
         let outline: Vec<[f32; 3]> = section
             .iter()
             .map(|(z, _, high)| at(*high, azimuth, *z))
-            .chain(section.iter().rev().map(|(z, low, _)| at(*low, azimuth, *z)))
+            .chain(
+                section
+                    .iter()
+                    .rev()
+                    .map(|(z, low, _)| at(*low, azimuth, *z)),
+            )
             .chain(section.first().map(|(z, _, high)| at(*high, azimuth, *z)))
             .collect();
         strips.push(outline);
@@ -62,7 +74,11 @@ pub fn boundary_strips() -> Vec<Vec<[f32; 3]>> {
     let every = (section.len() / 6).max(1);
     for (z, low, high) in section.iter().step_by(every) {
         for stretch in [*low, *high] {
-            strips.push((0..=36).map(|k| at(stretch, -90.0 + 5.0 * f64::from(k), *z)).collect());
+            strips.push(
+                (0..=36)
+                    .map(|k| at(stretch, -90.0 + 5.0 * f64::from(k), *z))
+                    .collect(),
+            );
         }
     }
     strips.retain(|strip| strip.len() > 1);

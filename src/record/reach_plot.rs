@@ -40,10 +40,19 @@ pub fn write(
     ensure_font()?;
     let fail = plot_error(&path);
     let kinematics = Kinematics::new(EndEffector::Normal);
-    let ellipsoid = vector(summary, "workspace_centre_mm").zip(vector(summary, "workspace_semi_axes_mm"));
+    let ellipsoid =
+        vector(summary, "workspace_centre_mm").zip(vector(summary, "workspace_semi_axes_mm"));
     let centre = ellipsoid.map_or(Vector3::new(200.0, 0.0, 80.0), |(c, _)| c);
-    let mapped: Vec<Vector3<f64>> = series.ticks.iter().filter_map(|t| t.mapped_in_robot_mm).collect();
-    let tool: Vec<Vector3<f64>> = series.ticks.iter().filter_map(|t| t.tool_in_robot_mm).collect();
+    let mapped: Vec<Vector3<f64>> = series
+        .ticks
+        .iter()
+        .filter_map(|t| t.mapped_in_robot_mm)
+        .collect();
+    let tool: Vec<Vector3<f64>> = series
+        .ticks
+        .iter()
+        .filter_map(|t| t.tool_in_robot_mm)
+        .collect();
     let size = (1200_u32, 620_u32);
     let mut buffer = vec![255u8; size.0 as usize * size.1 as usize * 3];
     {
@@ -76,7 +85,9 @@ pub fn write(
                 |p| (p.x, p.z),
             ),
         ];
-        for ((caption, h_range, v_range, h_axis, v_axis, project), area) in views.iter().zip(areas.iter()) {
+        for ((caption, h_range, v_range, h_axis, v_axis, project), area) in
+            views.iter().zip(areas.iter())
+        {
             let mut chart = ChartBuilder::on(area)
                 .caption(caption.as_str(), ("sans-serif", 15))
                 .margin(10)
@@ -101,7 +112,10 @@ pub fn write(
                     point[*h_axis] = h + CELL_MM / 2.0;
                     point[*v_axis] = v + CELL_MM / 2.0;
                     if kinematics.is_reachable(&point) {
-                        cells.push(Rectangle::new([(h, v), (h + CELL_MM, v + CELL_MM)], RGBColor(215, 215, 215).filled()));
+                        cells.push(Rectangle::new(
+                            [(h, v), (h + CELL_MM, v + CELL_MM)],
+                            RGBColor(215, 215, 215).filled(),
+                        ));
                     }
                     v += CELL_MM;
                 }
@@ -117,21 +131,41 @@ pub fn write(
                     project(&point)
                 });
                 chart
-                    .draw_series(LineSeries::new(outline, RGBColor(220, 50, 50).stroke_width(3)))
+                    .draw_series(LineSeries::new(
+                        outline,
+                        RGBColor(220, 50, 50).stroke_width(3),
+                    ))
                     .map_err(|e| fail(e.to_string()))?
                     .label("image of the performer's reach")
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(220, 50, 50).stroke_width(3)));
+                    .legend(|(x, y)| {
+                        PathElement::new(
+                            vec![(x, y), (x + 18, y)],
+                            RGBColor(220, 50, 50).stroke_width(3),
+                        )
+                    });
             }
             chart
-                .draw_series(mapped.iter().map(|p| Circle::new(project(p), 1, RGBColor(240, 150, 40).filled())))
+                .draw_series(
+                    mapped
+                        .iter()
+                        .map(|p| Circle::new(project(p), 1, RGBColor(240, 150, 40).filled())),
+                )
                 .map_err(|e| fail(e.to_string()))?
                 .label("mapped wrist")
                 .legend(|(x, y)| Circle::new((x + 9, y), 3, RGBColor(240, 150, 40).filled()));
             chart
-                .draw_series(LineSeries::new(tool.iter().map(project), RGBColor(40, 160, 80).stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    tool.iter().map(project),
+                    RGBColor(40, 160, 80).stroke_width(1),
+                ))
                 .map_err(|e| fail(e.to_string()))?
                 .label("twin tool")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(40, 160, 80).stroke_width(2)));
+                .legend(|(x, y)| {
+                    PathElement::new(
+                        vec![(x, y), (x + 18, y)],
+                        RGBColor(40, 160, 80).stroke_width(2),
+                    )
+                });
             chart
                 .configure_series_labels()
                 .background_style(WHITE.mix(0.85))

@@ -140,7 +140,10 @@ impl Writer {
         self.stream.set_log_tick_enabled(false);
         self.log_static(paths::HUMAN, &ViewCoordinates::FLU())?;
         self.log_static(paths::ROBOT, &ViewCoordinates::FLU())?;
-        self.log_static(paths::ROBOT_REACHABLE, &super::reach_boundary::line_strips())?;
+        self.log_static(
+            paths::ROBOT_REACHABLE,
+            &super::reach_boundary::line_strips(),
+        )?;
         let series = [
             (
                 paths::SERIES_TRACKING_ERROR,

@@ -4,18 +4,21 @@
 //!
 //! Contract, per tick, in the performer's normalised reach (the unit ball): the centre c is an exponential average
 //! of the reach point r (time constant `centre_time_s`); the speed the tool would need at full size is
-//! |semi_axes ∘ (r − r_previous)| / tick, whose mean square is averaged over `adapt_time_s`; the gain g follows
-//! `max_speed_mm_s` / (√2 × that RMS speed) (the peak speed of a swing is √2 times its RMS), within [floor, 1],
-//! with the same time constant; the output is c + g (r − c), a convex combination of two points of the ball, so it
-//! stays in the ball and every coordinate stays monotone in its own input. A gap in the poses restarts the speed
-//! estimate (a jump across it is not motion); the gain and the centre carry over.
+//! |semi_axes ∘ (r − r two ticks ago)| / two ticks; its envelope rises with it at once and decays with
+//! `adapt_time_s`; the gain g follows `max_speed_mm_s` / envelope, within [floor, 1], falling within
+//! [`ATTACK_TIME_S`] (a fast movement starts suddenly, and every tick the arm trails adds to the lag) and
+//! recovering with `adapt_time_s`; the output is c + g (r − c), a convex combination of two points of the ball, so
+//! it stays in the ball and every coordinate stays monotone in its own input. A gap in the poses restarts the
+//! speed estimate (a jump across it is not motion); the gain and the centre carry over.
 
 use nalgebra::Vector3;
 
 use super::config::RetargetConfig;
 
-/// Peak speed over RMS speed of a sinusoidal swing.
-const PEAK_OVER_RMS: f64 = std::f64::consts::SQRT_2;
+/// Time constant of the gain's fall when the motion speeds up, s.
+pub const ATTACK_TIME_S: f64 = 0.1;
+/// Ticks the speed is measured over (two: one tick's jitter does not count as speed).
+const SPEED_SPAN_TICKS: usize = 2;
 
 #[derive(Debug, Clone)]
 pub struct AmplitudeGain {
@@ -23,8 +26,9 @@ pub struct AmplitudeGain {
     adapt_time_s: f64,
     centre_time_s: f64,
     centre: Option<Vector3<f64>>,
-    previous: Option<Vector3<f64>>,
-    mean_square_speed_mm2_s2: f64,
+    /// The last reach points since the last gap, newest last (at most [`SPEED_SPAN_TICKS`] + 1).
+    recent: Vec<Vector3<f64>>,
+    envelope_mm_s: f64,
     gain: f64,
 }
 
@@ -35,8 +39,8 @@ impl AmplitudeGain {
             adapt_time_s: config.amplitude.adapt_time_s,
             centre_time_s: config.amplitude.centre_time_s,
             centre: None,
-            previous: None,
-            mean_square_speed_mm2_s2: 0.0,
+            recent: Vec::with_capacity(SPEED_SPAN_TICKS + 1),
+            envelope_mm_s: 0.0,
             gain: 1.0,
         }
     }
@@ -53,7 +57,7 @@ impl AmplitudeGain {
 
     /// A tick without a usable pose: the next one does not count as motion from the last.
     pub fn interrupt(&mut self) {
-        self.previous = None;
+        self.recent.clear();
     }
 
     /// One tick: the reach point `reach` (in the unit ball) → the shrunk reach point and the gain used.
@@ -76,24 +80,35 @@ impl AmplitudeGain {
             Some(centre) => centre + (reach - centre) * follow(self.centre_time_s),
         };
         self.centre = Some(centre);
-        if let Some(previous) = self.previous {
-            let speed_mm_s = semi_axes_mm.component_mul(&(reach - previous)).norm() / tick_s;
-            if speed_mm_s.is_finite() {
-                self.mean_square_speed_mm2_s2 += (speed_mm_s * speed_mm_s
-                    - self.mean_square_speed_mm2_s2)
-                    * follow(self.adapt_time_s);
-            }
+        if self.recent.len() > SPEED_SPAN_TICKS {
+            self.recent.remove(0);
         }
-        self.previous = Some(*reach);
-        let needed_mm_s = PEAK_OVER_RMS * self.mean_square_speed_mm2_s2.sqrt();
-        let wanted = if needed_mm_s > max_speed_mm_s {
-            max_speed_mm_s / needed_mm_s
+        self.recent.push(*reach);
+        let speed_mm_s = match (self.recent.first(), self.recent.len()) {
+            (Some(oldest), count) if count > 1 => {
+                semi_axes_mm.component_mul(&(reach - oldest)).norm() / (tick_s * (count - 1) as f64)
+            }
+            _ => 0.0,
+        };
+        if speed_mm_s.is_finite() {
+            self.envelope_mm_s = if speed_mm_s >= self.envelope_mm_s {
+                speed_mm_s
+            } else {
+                self.envelope_mm_s + (speed_mm_s - self.envelope_mm_s) * follow(self.adapt_time_s)
+            };
+        }
+        let wanted = if self.envelope_mm_s > max_speed_mm_s {
+            max_speed_mm_s / self.envelope_mm_s
         } else {
             1.0
         };
         let wanted = wanted.clamp(self.floor, 1.0);
-        self.gain = (self.gain + (wanted - self.gain) * follow(self.adapt_time_s))
-            .clamp(self.floor, 1.0);
+        let time_s = if wanted < self.gain {
+            ATTACK_TIME_S
+        } else {
+            self.adapt_time_s
+        };
+        self.gain = (self.gain + (wanted - self.gain) * follow(time_s)).clamp(self.floor, 1.0);
         (centre + (reach - centre) * self.gain, self.gain)
     }
 }
@@ -134,7 +149,10 @@ mod tests {
         }
         assert!(slow.gain() > 0.999, "{}", slow.gain());
         assert!(fast.gain() < 0.3 && fast.gain() >= 0.2, "{}", fast.gain());
-        assert!(fast_peak < 260.0, "shrunk motion still at {fast_peak:.0} mm/s");
+        assert!(
+            fast_peak < 260.0,
+            "shrunk motion still at {fast_peak:.0} mm/s"
+        );
         assert!(slow_peak > 100.0);
     }
 

@@ -213,6 +213,11 @@ pub struct RetargetConfig {
     /// The lowest tool height the `workspace` mapping uses, robot frame, mm. Default 0: the desk top the arm
     /// stands on.
     pub min_tool_height_mm: f64,
+    /// The `workspace` ellipsoid's longest semi-axis is at most this times its shortest. Default 1.5: 1 keeps the
+    /// shapes the person draws in proportion but uses less of the workspace; the reachable set alone would allow
+    /// about 3 (240 mm sideways against 80 mm up), which stretches sideways motion threefold and asks the arm for
+    /// that much more speed.
+    pub max_axis_ratio: f64,
     pub amplitude: AmplitudeConfig,
     pub calibration: Calibration,
     /// L_r: the robot distance that a fully stretched human arm maps to, mm. Default 300. The reference system used
@@ -246,6 +251,7 @@ impl Default for RetargetConfig {
             mapping: MappingMode::Workspace,
             boundary_margin_mm: 5.0,
             min_tool_height_mm: 0.0,
+            max_axis_ratio: 1.5,
             amplitude: AmplitudeConfig::default(),
             calibration: Calibration::default(),
             robot_reach_mm: 300.0,
@@ -338,6 +344,7 @@ impl RetargetConfig {
             -1000.0,
             1000.0,
         )?;
+        check_range("max_axis_ratio", self.max_axis_ratio, 1.0, 10.0)?;
         check_range("amplitude.floor", self.amplitude.floor, 0.05, 1.0)?;
         check_range(
             "amplitude.adapt_time_s",

@@ -200,7 +200,8 @@ impl MappingTrace {
     }
 
     fn visited_volume_fraction<R: ReachableSet + ?Sized>(&self, reach: &R) -> f64 {
-        let cell = |p: &Vector3<f64>| -> [i64; 3] { p.map(|c| (c / VOXEL_MM).floor() as i64).into() };
+        let cell =
+            |p: &Vector3<f64>| -> [i64; 3] { p.map(|c| (c / VOXEL_MM).floor() as i64).into() };
         let visited: HashSet<[i64; 3]> = self
             .samples
             .iter()

@@ -162,6 +162,7 @@ impl<R: ReachableSet> Retargeter<R> {
                 &home,
                 config.boundary_margin_mm,
                 config.min_tool_height_mm,
+                config.max_axis_ratio,
             )?),
             MappingMode::Affine => None,
         };
@@ -287,8 +288,7 @@ impl<R: ReachableSet> Retargeter<R> {
         self.update_scale(observation.joints_in_human);
         let scale = self.scale_mm_per_m();
         let wrist_in_robot_m = self.wrist_in_robot_m(observation.joints_in_human);
-        let Some((mapped, amplitude_gain)) =
-            wrist_in_robot_m.and_then(|v| self.follow_target(&v))
+        let Some((mapped, amplitude_gain)) = wrist_in_robot_m.and_then(|v| self.follow_target(&v))
         else {
             self.gain.interrupt();
             self.stats.invalid_pose += 1;

@@ -20,8 +20,9 @@ pub trait ReachableSet {
         seed_in_robot_mm: &Vector3<f64>,
         margin_mm: f64,
         floor_mm: f64,
+        max_axis_ratio: f64,
     ) -> Result<Workspace, WorkspaceError> {
-        Workspace::fit(self, seed_in_robot_mm, margin_mm, floor_mm)
+        Workspace::fit(self, seed_in_robot_mm, margin_mm, floor_mm, max_axis_ratio)
     }
 }
 
@@ -40,8 +41,9 @@ impl ReachableSet for Kinematics {
         seed_in_robot_mm: &Vector3<f64>,
         margin_mm: f64,
         floor_mm: f64,
+        max_axis_ratio: f64,
     ) -> Result<Workspace, WorkspaceError> {
-        Workspace::for_kinematics(self, seed_in_robot_mm, margin_mm, floor_mm)
+        Workspace::for_kinematics(self, seed_in_robot_mm, margin_mm, floor_mm, max_axis_ratio)
     }
 }
 

@@ -7,9 +7,10 @@
 //! way along that axis only; its image of the unit ball is the ellipsoid, which lies inside the reachable set with
 //! the margin, so no projection is needed except as a guard.
 //!
-//! The ellipsoid is fitted to the reachable set once (per set, margin and floor) by growing it face by face from a
-//! small one at a seed point, as long as every probe point, each pushed out by the margin along every axis, is
-//! still reachable. The reachable set's shape is only known through [`ReachableSet::contains`], so the firmware's
+//! The ellipsoid is fitted to the reachable set once (per set, margin, floor and axis ratio) by growing it face by
+//! face from a small one at a seed point, as long as every probe point, each pushed out by the margin along every
+//! axis, is still reachable and its longest semi-axis is at most `max_axis_ratio` times its shortest (an
+//! anisotropic scale distorts the shapes the person draws, and a long axis asks the arm for more speed). The reachable set's shape is only known through [`ReachableSet::contains`], so the firmware's
 //! kinematics stay the one source of truth and the tests can use simple shapes.
 
 use std::collections::HashMap;
@@ -74,9 +75,13 @@ impl Workspace {
         seed_in_robot_mm: &Vector3<f64>,
         margin_mm: f64,
         floor_mm: f64,
+        max_axis_ratio: f64,
     ) -> Result<Workspace, WorkspaceError> {
         let probes = probe_directions();
-        let fits = |candidate: &Workspace| candidate.fits(reach, &probes, margin_mm, floor_mm);
+        let fits = |candidate: &Workspace| {
+            candidate.semi_axes_mm.max() <= candidate.semi_axes_mm.min() * max_axis_ratio + 1e-9
+                && candidate.fits(reach, &probes, margin_mm, floor_mm)
+        };
         let mut best = Workspace {
             centre_in_robot_mm: *seed_in_robot_mm,
             semi_axes_mm: Vector3::repeat(SEED_SEMI_AXIS_MM),
@@ -120,8 +125,9 @@ impl Workspace {
         seed_in_robot_mm: &Vector3<f64>,
         margin_mm: f64,
         floor_mm: f64,
+        max_axis_ratio: f64,
     ) -> Result<Workspace, WorkspaceError> {
-        type Key = (EndEffector, [u64; 5]);
+        type Key = (EndEffector, [u64; 6]);
         static CACHE: OnceLock<Mutex<HashMap<Key, Result<Workspace, WorkspaceError>>>> =
             OnceLock::new();
         let key = (
@@ -132,13 +138,20 @@ impl Workspace {
                 seed_in_robot_mm.x.to_bits(),
                 seed_in_robot_mm.y.to_bits(),
                 seed_in_robot_mm.z.to_bits(),
+                max_axis_ratio.to_bits(),
             ],
         );
         let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
         if let Some(found) = cache.lock().ok().and_then(|map| map.get(&key).cloned()) {
             return found;
         }
-        let fitted = Workspace::fit(kinematics, seed_in_robot_mm, margin_mm, floor_mm);
+        let fitted = Workspace::fit(
+            kinematics,
+            seed_in_robot_mm,
+            margin_mm,
+            floor_mm,
+            max_axis_ratio,
+        );
         if let Ok(mut map) = cache.lock() {
             map.insert(key, fitted.clone());
         }
@@ -219,11 +232,15 @@ mod tests {
     fn the_firmware_workspace_is_large_reachable_and_above_the_desk() {
         let kinematics = Kinematics::new(EndEffector::Normal);
         let workspace =
-            Workspace::for_kinematics(&kinematics, &Kinematics::HOME_MM, 5.0, 0.0).unwrap();
+            Workspace::for_kinematics(&kinematics, &Kinematics::HOME_MM, 5.0, 0.0, 1.5).unwrap();
         let axes = workspace.semi_axes_mm;
         eprintln!("MEASURED workspace: {workspace:?}");
         // The person's reach becomes tens of centimetres of tool motion along every axis.
-        assert!(axes.x > 60.0 && axes.y > 150.0 && axes.z > 50.0, "{workspace:?}");
+        assert!(
+            axes.x > 60.0 && axes.y > 100.0 && axes.z > 50.0,
+            "{workspace:?}"
+        );
+        assert!(axes.max() <= axes.min() * 1.5 + 1e-9);
         assert!(workspace.centre_in_robot_mm.z - axes.z >= 5.0 - 1e-9);
         for direction in probe_directions() {
             let point = workspace.robot_from_reach(&direction);
@@ -234,14 +251,17 @@ mod tests {
     #[test]
     fn no_room_is_an_error_not_a_panic() {
         let kinematics = Kinematics::new(EndEffector::Normal);
-        let error = Workspace::fit(&kinematics, &Kinematics::HOME_MM, 5.0, 400.0).unwrap_err();
+        let error = Workspace::fit(&kinematics, &Kinematics::HOME_MM, 5.0, 400.0, 1.5).unwrap_err();
         assert!(error.to_string().contains("min_tool_height_mm"), "{error}");
     }
 
     #[test]
     fn long_reach_vectors_are_shortened_and_non_finite_ones_centred() {
         assert_eq!(unit_ball(&Vector3::new(2.0, 0.0, 0.0)), Vector3::x());
-        assert_eq!(unit_ball(&Vector3::new(f64::NAN, 0.0, 0.0)), Vector3::zeros());
+        assert_eq!(
+            unit_ball(&Vector3::new(f64::NAN, 0.0, 0.0)),
+            Vector3::zeros()
+        );
         let inside = Vector3::new(0.1, -0.2, 0.3);
         assert_eq!(unit_ball(&inside), inside);
     }
