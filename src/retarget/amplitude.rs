@@ -161,11 +161,12 @@ mod tests {
         let mut gain = gain_with_floor(0.6);
         let axes = Vector3::new(100.0, 200.0, 80.0);
         for k in 0..300 {
-            let reach = if k % 2 == 0 {
-                Vector3::new(1.0, 0.0, 0.0)
-            } else {
-                Vector3::new(-0.6, 0.8, 0.0)
-            };
+            // Jumping between three far points: far faster than the arm.
+            let reach = [
+                Vector3::new(1.0, 0.0, 0.0),
+                Vector3::new(-0.6, 0.8, 0.0),
+                Vector3::new(0.0, -0.6, -0.8),
+            ][k % 3];
             let (out, used) = gain.apply(&reach, &axes, 200.0, 1.0 / 30.0);
             assert!(out.norm() <= 1.0 + 1e-12);
             assert!((0.6..=1.0).contains(&used));
