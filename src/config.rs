@@ -39,6 +39,8 @@ pub struct Config {
     pub twin: TwinConfig,
     pub record: RecordConfig,
     pub demo: DemoConfig,
+    /// Live safety: what the arm does when the source stalls or the person leaves.
+    pub live: crate::pipeline::stream::LiveConfig,
 }
 
 impl Default for Config {
@@ -50,6 +52,7 @@ impl Default for Config {
             retarget,
             session,
             reach_tolerance_mm,
+            live,
         } = RunConfig::default();
         Config {
             smoother,
@@ -61,6 +64,7 @@ impl Default for Config {
             twin: TwinConfig::default(),
             record: RecordConfig::default(),
             demo: DemoConfig::default(),
+            live,
         }
     }
 }
@@ -245,6 +249,7 @@ impl Config {
             retarget: self.retarget.clone(),
             session: self.session.clone(),
             reach_tolerance_mm: self.reach_tolerance_mm,
+            live: self.live.clone(),
         }
     }
 
@@ -487,6 +492,22 @@ const KEY_DOCS: &[(&str, &str)] = &[
     (
         "twin.reach_tolerance_mm",
         "A target missed by more than this is a reach violation, mm.",
+    ),
+    (
+        "live",
+        "Live safety (a camera, --realtime, --real): when the source stalls or the person leaves.",
+    ),
+    (
+        "live.stall_ms",
+        "No new frame for this long holds the arm where it is, ms.",
+    ),
+    (
+        "live.stall_stop_s",
+        "A stall or a failed source longer than this ends the run: slow stop and return home, s.",
+    ),
+    (
+        "live.lost_person_s",
+        "Nobody in the picture for this long sends the arm home slowly (it follows again when someone is back), s.",
     ),
     ("record", "Outputs."),
     (

@@ -1,8 +1,8 @@
 //! `esfp demo`: the built-in motion through the whole chain, with no data files and no hardware.
 //!
 //! The procedural clip (reach, wave, raise the right arm) is corrupted with a noise profile as a monocular
-//! estimate would be, smoothed, and followed by the arm in the twin through the same `pipeline` code as
-//! `esfp run`. The MPJPE of the noisy and of the smoothed skeleton against the clean one shows what smoothing did.
+//! estimate would be and streamed through the same pipeline as `esfp run` (streaming smoother, retargeter on the
+//! command tick, the twin on the simulated clock). The MPJPE of the noisy and of the smoothed skeleton against the clean one shows what smoothing did.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -15,10 +15,11 @@ use crate::metrics::evaluate;
 use crate::motion::procedural::demo_clip;
 use crate::noise::{Profile, corrupt};
 use crate::pipeline::source::{FollowError, follow_in_twin};
+use crate::pipeline::stream::{Hooks, MotionSource, StreamFrame};
 use crate::pipeline::{HumanFrame, Motion, RunConfig, RunSummary, TickReport};
 use crate::record::{RecordEvent, Recorder};
 use crate::skeleton::Pose;
-use crate::smooth::{SmoothError, Smoother, by_name, smooth_clip};
+use crate::smooth::{SmoothError, Smoother, by_name};
 
 /// Smoothers `auto` tries, best first; the first one the registry can build is used (a learned one is skipped while
 /// its model is not installed). Measured on this demo (complex noise, seed 7, whole clip): noisy 54.7 mm MPJPE,
@@ -93,61 +94,66 @@ pub fn run_demo(
         .parse()
         .map_err(DemoError::NoiseProfile)?;
     let noisy = corrupt(&clip.frames, &profile.params(), config.demo.seed);
-    let (smoother_name, mut smoother) = pick_smoother(&config.demo.smoother, config.demo.seed)?;
+    let (smoother_name, _) = pick_smoother(&config.demo.smoother, config.demo.seed)?;
 
     let started = Instant::now();
-    let smoothed = smooth_clip(smoother.as_mut(), &noisy);
-    let smoothed_poses: Vec<Pose> = smoothed.iter().map(|frame| frame.pose).collect();
     // The demo motion is generated in the body frame, which is the human frame of the mapping.
     let motion = Motion {
         fps: clip.fps,
-        frames: smoothed
-            .into_iter()
-            .map(|frame| {
+        frames: noisy
+            .iter()
+            .map(|pose| {
                 Some(HumanFrame {
-                    joints_in_human: frame.pose,
-                    covariance_in_human_m2: frame.covariance,
+                    joints_in_human: *pose,
+                    covariance_in_human_m2: None,
                 })
             })
             .collect(),
     };
-    // Smoothed once above (the metrics need it), so the run itself does not smooth again.
     let run_config = RunConfig {
-        smoother: "none".to_string(),
+        smoother: smoother_name.clone(),
         ..config.run_config()
     };
-    let mut hand_over = |report: TickReport| {
+    // The smoothed skeletons as the pipeline emits them (for the metrics), and the noisy one (what a monocular
+    // estimate gives) beside the smoothed one the ticks carry in the recording.
+    let mut smoothed_poses: Vec<Pose> = Vec::with_capacity(noisy.len());
+    let mut on_frame = |frame: &StreamFrame| {
+        if let Some(smoothed) = &frame.frame {
+            smoothed_poses.push(smoothed.joints_in_human);
+        }
+        if let (Some(recorder), Some(raw)) = (recorder, &frame.raw) {
+            recorder.send(RecordEvent::Skeletons {
+                frame_index: frame.index,
+                t_s: frame.time_s,
+                raw_in_human: Some(Box::new(raw.joints_in_human)),
+                smoothed_in_human: None,
+                covariance_in_human_m2: None,
+            });
+        }
+    };
+    let mut on_tick = |report: TickReport| {
         if let Some(recorder) = recorder {
             recorder.tick(report);
         }
     };
-    let observer: Option<&mut dyn FnMut(TickReport)> = match recorder {
-        Some(recorder) => {
-            // The ticks carry the smoothed skeleton; the noisy one (what a monocular estimate gives) goes beside it.
-            for (index, pose) in noisy.iter().enumerate() {
-                recorder.send(RecordEvent::Skeletons {
-                    frame_index: index as u64,
-                    t_s: index as f64 / clip.fps,
-                    raw_in_human: Some(Box::new(*pose)),
-                    smoothed_in_human: None,
-                    covariance_in_human_m2: None,
-                });
-            }
-            Some(&mut hand_over)
-        }
-        None => None,
+    let mut hooks = Hooks {
+        on_tick: recorder
+            .is_some()
+            .then_some(&mut on_tick as &mut dyn FnMut(TickReport)),
+        on_frame: Some(&mut on_frame),
+        on_status: None,
     };
     let outcome = follow_in_twin(
-        &motion,
+        &mut MotionSource::new(motion),
         &run_config,
         &config.twin.replay_settings(),
         log_path,
         &AtomicBool::new(false),
-        observer,
+        &mut hooks,
     )?;
+    drop(hooks);
     let wall_s = started.elapsed().as_secs_f64();
-    let mut run = outcome.summary;
-    run.fps = clip.fps;
+    let run = outcome.summary;
     Ok(DemoReport {
         clip: clip.name,
         frames: clip.frames.len() as u64,

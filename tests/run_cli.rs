@@ -386,15 +386,31 @@ fn run_real_from_images_estimates_first_then_sends_what_the_offline_run_sends() 
 }
 
 #[test]
-fn real_with_a_camera_is_refused_before_anything_opens() {
+fn a_missing_camera_fails_fast_naming_the_device_and_sends_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("camera.gcode");
+    let started = std::time::Instant::now();
     let output = esfp()
-        .args(["run", "--camera", "0", "--real", "/dev/esfp-no-such-port"])
+        .args([
+            "run",
+            "--camera",
+            "7",
+            "--real",
+            "/dev/esfp-no-such-port",
+            "--log",
+        ])
+        .arg(&log)
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.contains("--real with --camera is not supported"),
-        "{stderr}"
-    );
+    if stderr.contains("scripts/setup") {
+        eprintln!("SKIPPED: the BlazePose models are not installed: {stderr}");
+        return;
+    }
+    assert!(!output.status.success(), "{stderr}");
+    assert!(stderr.contains("camera 7"), "{stderr}");
+    assert!(stderr.contains("nothing was sent"), "{stderr}");
+    // Before the port, the twin or the log were opened.
+    assert!(!log.exists());
+    assert!(started.elapsed() < std::time::Duration::from_secs(30));
 }

@@ -1,8 +1,10 @@
-//! `esfp bench --video FILE --json OUT`: end-to-end throughput and latency on a video, for the chosen smoother and
-//! for the baseline (Savitzky–Golay) in the same run, so the ratio between them is meaningful on a loaded machine.
+//! `esfp bench --video FILE --json OUT [--realtime]`: end-to-end throughput and measured latency on a video, for
+//! the chosen smoother and for the baseline (Savitzky–Golay) in the same invocation, so the ratio between them is
+//! meaningful on a loaded machine.
 //!
-//! The video is estimated once (the estimator is the same for both); each configuration then smooths, retargets
-//! and drives the twin from those estimates, and its end-to-end numbers count the shared estimation in full.
+//! Each configuration is one full run of the streaming pipeline (`esfp::pipeline::run::execute`), estimation
+//! included. Offline (default) the runs go as fast as the CPU allows on the simulated clock; with `--realtime`
+//! the video plays at its own frame rate (newest frame wins), and the numbers are live latency and drops.
 
 use std::path::PathBuf;
 
@@ -10,32 +12,37 @@ use anyhow::Context;
 use clap::Args;
 use esfp::config::Config;
 use esfp::demo::pick_smoother;
-use esfp::pipeline::RunConfig;
+use esfp::pipeline::input::RunInput;
+use esfp::pipeline::run::{RunRequest, execute};
+use esfp::pipeline::{RunConfig, RunSummary};
 use serde::Serialize;
 
-use crate::cli::run::install_interrupt_handler;
-use crate::cli::run_frames::{FrameInputArgs, FramesRunSummary, estimate_input, follow_estimated};
+use crate::cli::run::{install_interrupt_handler, interrupted};
 
 /// The baseline every bench compares against.
 pub const BASELINE_SMOOTHER: &str = "savgol";
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// The video to measure on.
+    /// The video to run.
     #[arg(long, value_name = "FILE")]
     pub video: PathBuf,
-    /// Write the measurements as JSON.
+    /// Where the report goes (the command logs go next to it).
     #[arg(long, value_name = "OUT.json")]
     pub json: PathBuf,
-    /// A configuration file (see `esfp config default`).
+    /// The configuration file.
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
-    /// The smoother to measure against the baseline (default: the best available, as `esfp demo` picks).
+    /// The smoother to measure (default: the configured one, or the demo's best available for `auto`).
     #[arg(long, value_name = "NAME")]
     pub smoother: Option<String>,
+    /// Play the video at its own frame rate (live latency and drops) instead of as fast as possible.
+    #[arg(long)]
+    pub realtime: bool,
     /// Only the first N frames.
     #[arg(long, value_name = "N")]
     pub max_frames: Option<u64>,
+    /// Fewer messages.
     #[arg(long)]
     pub quiet: bool,
 }
@@ -43,16 +50,12 @@ pub struct BenchArgs {
 #[derive(Debug, Serialize)]
 struct BenchReport {
     video: PathBuf,
-    frames: u64,
-    frames_with_pose: u64,
-    /// Estimation alone (decode + BlazePose), frames/s.
-    estimate_fps: f64,
-    /// The 1-minute load average before and after the run (the machine may be shared).
+    realtime: bool,
+    /// 1-minute load average before and after, and the CPUs.
     load_average_1m: [Option<f64>; 2],
     cpus: usize,
-    candidate: FramesRunSummary,
-    baseline: FramesRunSummary,
-    /// candidate / baseline.
+    candidate: RunSummary,
+    baseline: RunSummary,
     fps_ratio: f64,
     latency_p95_ratio: f64,
 }
@@ -67,9 +70,11 @@ fn load_average_1m() -> Option<f64> {
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    crate::cli::run::init_tracing(0);
     let config = Config::load(args.config.as_deref())?;
     let candidate_name = match &args.smoother {
         Some(name) => name.clone(),
+        None if config.smoother != "auto" => config.smoother.clone(),
         None => pick_smoother("auto", 0)?.0,
     };
     let candidate_config = RunConfig {
@@ -98,34 +103,31 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         .to_string();
     install_interrupt_handler();
     let load_before = load_average_1m();
-    let input = FrameInputArgs {
-        video: Some(args.video.clone()),
-        images: None,
-        camera: None,
-        realtime: false,
-        max_frames: args.max_frames,
-        quiet: args.quiet,
+    let one = |run_config: &RunConfig, label: &str| -> anyhow::Result<RunSummary> {
+        let mut run_config = run_config.clone();
+        let (speed, tick) = (
+            run_config.retarget.max_speed_mm_s,
+            run_config.retarget.tick_s(),
+        );
+        run_config.session.safety.cover_stream(speed, tick);
+        let request = RunRequest {
+            input: RunInput::Video {
+                path: args.video.clone(),
+                realtime: args.realtime,
+            },
+            real: None,
+            log_path: out_dir.join(format!("{stem}.{label}.gcode")),
+            max_frames: args.max_frames,
+        };
+        let result = execute(&request, &config, &run_config, None, interrupted(), None)
+            .with_context(|| format!("the {label} run could not start"))?;
+        Ok(result.outcome.summary)
     };
-    let estimated = estimate_input(&input, &config, None)?;
-    let candidate = follow_estimated(
-        &estimated,
-        &candidate_config,
-        &config,
-        &out_dir.join(format!("{stem}.candidate.gcode")),
-        None,
-    )?;
-    let baseline = follow_estimated(
-        &estimated,
-        &baseline_config,
-        &config,
-        &out_dir.join(format!("{stem}.baseline.gcode")),
-        None,
-    )?;
+    let candidate = one(&candidate_config, "candidate")?;
+    let baseline = one(&baseline_config, "baseline")?;
     let report = BenchReport {
         video: args.video.clone(),
-        frames: estimated.frames_estimated,
-        frames_with_pose: estimated.frames_with_pose,
-        estimate_fps: estimated.frames_estimated as f64 / estimated.wall_s.max(1e-9),
+        realtime: args.realtime,
         load_average_1m: [load_before, load_average_1m()],
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
         fps_ratio: candidate.fps / baseline.fps.max(1e-9),
@@ -141,21 +143,27 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         ("baseline", &report.baseline),
     ] {
         println!(
-            "{label:9} {:10} {:6.1} frames/s end to end, latency p50 {:6.1} ms p95 {:6.1} ms, {} commands, {} E22, {} reach violations",
+            "{label:9} {:10} {:6.1} frames/s, latency p50 {:6.1} ms p95 {:6.1} ms max {:6.1} ms (look-ahead {:.0} ms, \
+             {:?} clock), {} dropped, {}/{} commands while live, {} E22, {} reach violations, wall {:.1} s",
             s.smoother,
             s.fps,
             s.latency_ms_p50,
             s.latency_ms_p95,
+            s.latency_ms_max,
+            s.lookahead_ms,
+            s.clock,
+            s.frames_dropped,
+            s.commands_while_live,
             s.commands,
             s.rejected_e22,
-            s.reach_violations
+            s.reach_violations,
+            s.wall_s
         );
     }
     println!(
-        "{} frames ({} with a pose), estimation {:.1} frames/s; load average {:?} on {} CPUs; wrote {}",
-        report.frames,
-        report.frames_with_pose,
-        report.estimate_fps,
+        "{} frames ({} with a pose); load average {:?} on {} CPUs; wrote {}",
+        report.candidate.frames,
+        report.candidate.frames_with_pose,
         report.load_average_1m,
         report.cpus,
         args.json.display()

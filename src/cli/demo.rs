@@ -57,7 +57,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
                 "esfp demo",
                 &serde_json::to_value(&report.run)?,
             )?;
-            Some((path, report_path))
+            report_path.map(|report_path| (path, report_path))
         }
         None => None,
     };
@@ -85,7 +85,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         run.reach_checked.unwrap_or(0)
     );
     println!(
-        "  {:.0} frames/s through smoothing, mapping, twin and check ({:.1} s)",
+        "  {:.0} frames/s through the streaming pipeline (smoothing, mapping, twin) and the check ({:.1} s)",
         report.pipeline_fps, report.wall_s
     );
     println!(

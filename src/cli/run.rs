@@ -1,23 +1,26 @@
-//! `esfp run --joints FILE [--real PORT] [--json OUT]`: a joint file → retargeter → the twin (and the real arm).
+//! `esfp run --joints FILE | --video FILE [--realtime] | --images DIR | --camera N [--real PORT] [--json OUT]`:
+//! one library call ([`esfp::pipeline::run::execute`]: the streaming pipeline) and the printing.
 //!
-//! Offline (no `--real`) the twin is the device and time is simulated, so a run takes as long as the CPU needs.
-//! With `--real PORT` the serial device drives the flow control on the wall clock and the twin mirrors every
-//! line. Every run writes its command log (`t=<s> <line> ; <comment>`), which `esfp twin replay` reproduces.
+//! Offline (a file without `--realtime`, no `--real`) the twin is the device and time is simulated, so a run takes
+//! as long as the CPU needs and gives the same command log every time. Live (a camera, `--realtime`, `--real`) it
+//! runs on the wall clock and shows a one-line status. Every run writes its command log
+//! (`t=<s> <line> ; <comment>`), which `esfp twin replay` reproduces.
 //!
-//! Exit codes: 0 when the motion was streamed to the end; 1 when the input or a device failed (the message says
-//! which, and a safe stop was attempted), or the run was interrupted with Ctrl-C (after the safe stop).
+//! Exit codes: 0 when the input was streamed to its end; non-zero when the input, a model, the camera or a device
+//! failed (the message says which, and a safe stop was attempted), the source stalled past `live.stall_stop_s`,
+//! or the run was interrupted with Ctrl-C (after the safe stop).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use esfp::arm::link::{RecorderSink, SerialSink};
-use esfp::arm::session::{Clock, EndReason, Session};
-use esfp::pipeline::{
-    Motion, RunConfig, TickReport, check_log_with_twin, run_motion_observed, twin_sink,
-};
-use esfp::record::{Recorder, RecorderSettings, SkeletonSource, default_recording_path};
+use esfp::arm::session::EndReason;
+use esfp::pipeline::RunConfig;
+use esfp::pipeline::input::RunInput;
+use esfp::pipeline::run::{RunError, RunRequest, execute};
+use esfp::pipeline::stream::LiveStatus;
+use esfp::record::{RecordTarget, Recorder, RecorderSettings, SkeletonSource};
 use esfp::retarget::{HumanArm, RobotFromHuman};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -79,9 +82,20 @@ pub struct RunArgs {
     /// fit: the whole motion is slowed down once so the arm can trace it. Overrides the configuration.
     #[arg(long, value_enum)]
     pub playback: Option<PlaybackChoice>,
-    /// Write a rerun recording (default recordings/<joints name>.rrd) and a report folder next to it.
+    /// Write a rerun recording while the run goes (default next to the command log, .rrd) and a report folder
+    /// next to it.
     #[arg(long, value_name = "FILE.rrd", num_args = 0..=1)]
     pub record: Option<Option<PathBuf>>,
+    /// Stream the recording to a running rerun viewer or server while the run goes (default
+    /// rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long, value_name = "URL", num_args = 0..=1)]
+    pub connect: Option<Option<String>>,
+    /// Start a rerun viewer (the `rerun` on PATH) and stream the recording to it.
+    #[arg(long)]
+    pub spawn: bool,
+    /// More diagnostics on standard error (-v: debug, -vv: trace); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count)]
+    pub verbose: u8,
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -158,145 +172,206 @@ pub(crate) fn load_config(args: &RunArgs) -> anyhow::Result<RunConfig> {
     Ok(config)
 }
 
-fn default_log_path(args: &RunArgs) -> PathBuf {
+fn log_path_for(args: &RunArgs, input: &RunInput, config: &esfp::config::Config) -> PathBuf {
+    if let Some(log) = &args.log {
+        return log.clone();
+    }
     if let Some(json) = &args.json {
         return json.with_extension("gcode");
     }
-    let stem = args
-        .joints
-        .as_deref()
-        .and_then(|p| p.file_stem())
-        .and_then(|s| s.to_str())
-        .unwrap_or("run");
-    PathBuf::from("recordings").join(format!("{stem}.gcode"))
+    config.record.dir.join(format!("{}.gcode", input.stem()))
+}
+
+fn input_of(args: &RunArgs) -> anyhow::Result<RunInput> {
+    let frames = &args.frames;
+    if let Some(path) = &args.joints {
+        return Ok(RunInput::Joints(path.clone()));
+    }
+    if let Some(path) = &frames.video {
+        return Ok(RunInput::Video {
+            path: path.clone(),
+            realtime: frames.realtime,
+        });
+    }
+    if let Some(path) = &frames.images {
+        return Ok(RunInput::Images(path.clone()));
+    }
+    if let Some(index) = frames.camera {
+        return Ok(RunInput::Camera(index));
+    }
+    anyhow::bail!("give one of --joints, --video, --images or --camera")
+}
+
+/// Diagnostics through `tracing`: warnings by default, `-v` debug, `-vv` trace, `RUST_LOG` over both.
+pub(crate) fn init_tracing(verbose: u8) {
+    let default = match verbose {
+        0 => "esfp=info",
+        1 => "esfp=debug",
+        _ => "esfp=trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .try_init();
+}
+
+/// The one-line live status, refreshed in place on a terminal.
+fn print_status(status: &LiveStatus) {
+    use std::io::Write;
+    let mut err = std::io::stderr();
+    let _ = write!(
+        err,
+        "\r\x1b[2K{:6.1} s  {:5.1} frames/s  latency p95 {:6.1} ms  dropped {:5}  clipped {:5}  arm {}",
+        status.elapsed_s,
+        status.fps,
+        status.latency_ms_p95,
+        status.frames_dropped,
+        status.clipped,
+        status.arm
+    );
+    let _ = err.flush();
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let Some(joints) = args.joints.clone() else {
-        return crate::cli::run_frames::run(&args);
-    };
-    let config = load_config(&args)?;
-    let motion = Motion::from_joints_file(&joints)?;
-    let log_path = args.log.clone().unwrap_or_else(|| default_log_path(&args));
-    let recorder = match &args.record {
-        Some(path) => {
-            let stem = joints.file_stem().and_then(|s| s.to_str()).unwrap_or("run");
-            let path = path.clone().unwrap_or_else(|| default_recording_path(stem));
-            let settings = RecorderSettings {
-                tick_skeleton: if config.smoother == "none" {
-                    SkeletonSource::Raw
-                } else {
-                    SkeletonSource::Smoothed
-                },
-                ..RecorderSettings::default()
-            };
-            Some(Recorder::create(&path, settings)?)
-        }
-        None => None,
-    };
-    follow_on_session(
-        &motion,
-        &config,
-        args.real.as_deref(),
-        &log_path,
-        args.json.as_deref(),
-        recorder,
-    )
-}
-
-/// Follows a whole motion (its smoother from `config`) in the twin, or on the real arm at `real` with the twin
-/// mirroring, writes the command log, the summary and the recording, and reports; the exit says how it ended.
-/// `esfp run --joints` and `esfp run --video/--images --real` end here.
-pub fn follow_on_session(
-    motion: &Motion,
-    config: &RunConfig,
-    real: Option<&str>,
-    log_path: &Path,
-    json: Option<&Path>,
-    recorder: Option<Recorder>,
-) -> anyhow::Result<()> {
-    if let Some(parent) = log_path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)
-            .with_context(|| super::exit::OutputPath(parent.to_path_buf()))?;
-    }
-    let command_log = RecorderSink::create(log_path)?;
-    let twin = twin_sink().context("the MuJoCo twin could not be built")?;
+    init_tracing(args.verbose);
+    let input = input_of(&args)?;
+    let config = esfp::config::Config::load(args.config.as_deref())?;
+    let run_config = load_config(&args)?;
+    let log_path = log_path_for(&args, &input, &config);
     install_interrupt_handler();
-
-    let mut session = match real {
-        Some(port) => {
-            let serial = SerialSink::open(port)?;
-            eprintln!("esfp run: streaming to the arm on {port}; the twin mirrors every line");
-            Session::new(
-                config.session.clone(),
-                Box::new(serial),
-                vec![twin, Box::new(command_log)],
-                Clock::wall(),
-            )
-        }
-        None => Session::new(
-            config.session.clone(),
-            twin,
-            vec![Box::new(command_log)],
-            Clock::simulated(),
-        ),
+    let target = RecordTarget {
+        file: args.record.as_ref().map(|path| {
+            path.clone()
+                .unwrap_or_else(|| log_path.with_extension("rrd"))
+        }),
+        connect: args.connect.as_ref().map(|url| {
+            url.clone()
+                .unwrap_or_else(|| RecordTarget::DEFAULT_URL.to_string())
+        }),
+        spawn: args.spawn,
     };
-    let mut hand_over = |report: TickReport| {
-        if let Some(recorder) = &recorder {
-            recorder.tick(report);
-        }
-    };
-    let observer: Option<&mut dyn FnMut(TickReport)> = if recorder.is_some() {
-        Some(&mut hand_over)
-    } else {
+    let recorder = if target.is_empty() {
         None
+    } else {
+        let settings = RecorderSettings {
+            tick_skeleton: if run_config.smoother == "none" {
+                SkeletonSource::Raw
+            } else {
+                SkeletonSource::Smoothed
+            },
+            name: format!("esfp run {}", input.describe()),
+            ..RecorderSettings::default()
+        };
+        Some(
+            Recorder::open(&target, settings)
+                .with_context(|| format!("cannot record to {}", target.describe()))?,
+        )
     };
-    let mut outcome = run_motion_observed(motion, config, &mut session, &INTERRUPTED, observer);
-    drop(session);
-    // The reach numbers are the twin replay's own check of the log just written, so `esfp twin replay` on that
-    // log reports the same.
-    match check_log_with_twin(log_path) {
-        Ok(report) => outcome.summary.apply_twin_check(&report),
-        Err(error) => eprintln!("esfp run: warning: the twin check of the log failed: {error:#}"),
+    let request = RunRequest {
+        input: input.clone(),
+        real: args.real.clone(),
+        log_path: log_path.clone(),
+        max_frames: args.frames.max_frames,
+    };
+    let live = input.is_live() || args.real.is_some();
+    let show_status =
+        live && !args.frames.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut status = |s: &LiveStatus| print_status(s);
+    let on_status: Option<&mut dyn FnMut(&LiveStatus)> =
+        if show_status { Some(&mut status) } else { None };
+    if live {
+        tracing::info!(
+            "{} live: the arm follows while the source plays; Ctrl-C stops it safely",
+            input.describe()
+        );
     }
+    let result = execute(
+        &request,
+        &config,
+        &run_config,
+        recorder.as_ref(),
+        interrupted(),
+        on_status,
+    )
+    .map_err(run_error)?;
+    if show_status {
+        eprintln!();
+    }
+    if let Some(problem) = &result.check_problem {
+        tracing::warn!("the twin check of the log failed: {problem}");
+    }
+    let outcome = result.outcome;
     let summary = &outcome.summary;
     let text = serde_json::to_string_pretty(summary)?;
-    if let Some(path) = json {
+    if let Some(path) = &args.json {
         super::exit::write_atomically(path, &format!("{text}\n"))
             .context("cannot write the summary")?;
     }
     println!("{text}");
     if let Some(recorder) = recorder {
-        let recording = recorder.path().to_path_buf();
         let (_, report) =
             esfp::record::finish_run(recorder, "esfp run", &serde_json::to_value(summary)?)?;
-        eprintln!(
-            "esfp run: recording {}, report {}",
-            recording.display(),
-            report.display()
+        tracing::info!(
+            "recording {}{}",
+            target.describe(),
+            report.map_or(String::new(), |r| format!(", report {}", r.display()))
         );
     }
-    eprintln!(
-        "esfp run: {} frames ({} with a pose), {} commands, {} lines sent, {} clipped ticks ({:.1}%), \
-         {} rejected (E22); command log {}",
+    if summary.frames_with_pose == 0 {
+        tracing::warn!(
+            "no person was found in any of the {} frames: the arm only went home and back",
+            summary.frames
+        );
+    }
+    tracing::info!(
+        "{} frames ({} with a pose, {} dropped), {:.1} frames/s, latency p50 {:.1} / p95 {:.1} / max {:.1} ms \
+         ({} clock, look-ahead {:.0} ms); {} commands ({} while the source was live), {} lines sent, {} clipped \
+         ticks ({:.1}%), {} rejected (E22), {} reach violations; command log {}",
         summary.frames,
         summary.frames_with_pose,
+        summary.frames_dropped,
+        summary.fps,
+        summary.latency_ms_p50,
+        summary.latency_ms_p95,
+        summary.latency_ms_max,
+        if summary.clock == esfp::pipeline::RunClock::Wall {
+            "wall"
+        } else {
+            "simulated"
+        },
+        summary.lookahead_ms,
         summary.commands,
+        summary.commands_while_live,
         summary.lines_sent,
         summary.clipped,
         summary.clipped_share * 100.0,
         summary.rejected_e22,
+        summary.reach_violations,
         log_path.display()
     );
     for command in &summary.rejected_commands {
-        eprintln!("esfp run: refused (E22): {command}");
+        tracing::warn!("refused (E22): {command}");
     }
-    if summary.frames_with_pose == 0 {
-        eprintln!("esfp run: no frame had a person: the arm only went home and back");
+    if summary.source_stalls > 0 || summary.lost_person_homes > 0 {
+        tracing::warn!(
+            "the source stalled {} time(s) ({:.1} s held{}); the arm went home {} time(s) with nobody in view",
+            summary.source_stalls,
+            summary.stall_held_s,
+            if summary.stall_stopped {
+                ", then stopped and went home"
+            } else {
+                ""
+            },
+            summary.lost_person_homes
+        );
     }
     let stop = &summary.stop;
-    eprintln!(
-        "esfp run: stop: {} queued target(s) dropped, quick stop {}, returned home {}",
+    tracing::info!(
+        "stop: {} queued target(s) dropped, quick stop {}, returned home {}",
         stop.dropped_queued,
         if stop.quick_stop_sent {
             "sent"
@@ -306,7 +381,7 @@ pub fn follow_on_session(
         if stop.returned_home { "yes" } else { "no" }
     );
     for problem in &stop.problems {
-        eprintln!("esfp run: stop: {problem}");
+        tracing::warn!("stop: {problem}");
     }
     use super::exit::{Classified, Exit, session_exit};
     let class = outcome.error.as_ref().map_or(Exit::Failure, session_exit);
@@ -321,5 +396,34 @@ pub fn follow_on_session(
             Err(Classified::new(class, format!("the run ended early: {message}")).into())
         }
         other => Err(Classified::new(class, format!("the run ended early: {other:?}")).into()),
+    }
+}
+
+/// The library's set-up errors with their own types on top, so the exit code follows the cause.
+fn run_error(error: RunError) -> anyhow::Error {
+    use super::exit::{Classified, Exit};
+    match error {
+        RunError::Input(esfp::pipeline::input::InputError::Joints(inner)) => inner.into(),
+        RunError::Input(esfp::pipeline::input::InputError::Open { name, source }) => {
+            use esfp::estimate::source::SourceError;
+            if matches!(source, SourceError::Camera { .. }) || name.starts_with("camera") {
+                // A camera that is not there is a device problem, named in the message; nothing was sent.
+                anyhow::Error::new(Classified::new(
+                    Exit::Device,
+                    format!("cannot open {name}: {source}; nothing was sent to the arm"),
+                ))
+            } else {
+                anyhow::Error::new(source).context(format!("cannot open {name}"))
+            }
+        }
+        RunError::Input(inner) => anyhow::Error::new(inner),
+        RunError::Sink(inner) => inner.into(),
+        RunError::Twin(inner) => {
+            anyhow::Error::new(inner).context("the MuJoCo twin could not be built")
+        }
+        RunError::LogFolder { path, source } => {
+            anyhow::Error::new(source).context(super::exit::OutputPath(path))
+        }
+        other => anyhow::Error::new(other),
     }
 }

@@ -4,17 +4,18 @@
 //! clock, the twin mirroring every line). Frames are sampled at the command rate: each tick takes the newest
 //! frame at or before its time, so a 30 fps file drives a 60 Hz stream without inventing motion.
 
+pub mod input;
+pub mod run;
 pub mod source;
+pub mod stream;
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::arm::command::ArmCommand;
 use crate::arm::emulator::{Emulator, EmulatorConfig};
 use crate::arm::kinematics::Kinematics;
 use crate::arm::link::{EmulatorSink, Sink};
@@ -26,7 +27,7 @@ use crate::estimate::EstimatedFrame;
 use crate::estimate::joints_file::{self, JointsFileError};
 use crate::retarget::{ArmObservation, RetargetConfig, RetargetStats, Retargeter, Tick};
 use crate::skeleton::{JOINT_COUNT, Pose};
-use crate::smooth::{Smoother, smooth_clip};
+use crate::smooth::Smoother;
 use crate::twin::replay::{ReplayError, ReplayReport, ReplaySettings, read_log, replay};
 use crate::twin::{Twin, TwinError};
 
@@ -99,53 +100,6 @@ impl Motion {
                 .into_iter()
                 .map(|frame| frame.pose.map(|pose| pose.joints_in_camera)),
         ))
-    }
-
-    /// Runs every stretch of consecutive poses through `smoother` (from a fresh state each: a frame without a
-    /// pose breaks the stream, so nothing is smoothed across a gap). A covariance the smoother reports becomes the
-    /// frame's covariance, which slows or holds the arm where it is large.
-    pub fn smoothed(&self, smoother: &mut dyn Smoother) -> Motion {
-        let mut frames: Vec<Option<HumanFrame>> = Vec::with_capacity(self.frames.len());
-        let mut stretch: Vec<Pose> = Vec::new();
-        let flush_stretch = |stretch: &mut Vec<Pose>,
-                             frames: &mut Vec<Option<HumanFrame>>,
-                             smoother: &mut dyn Smoother| {
-            if stretch.is_empty() {
-                return;
-            }
-            let smoothed = smooth_clip(smoother, stretch);
-            // The smoother's contract is one output per input in order; fall back to the raw poses if broken.
-            if smoothed.len() == stretch.len() {
-                frames.extend(smoothed.into_iter().map(|frame| {
-                    Some(HumanFrame {
-                        joints_in_human: frame.pose,
-                        covariance_in_human_m2: frame.covariance,
-                    })
-                }));
-            } else {
-                frames.extend(stretch.iter().map(|pose| {
-                    Some(HumanFrame {
-                        joints_in_human: *pose,
-                        covariance_in_human_m2: None,
-                    })
-                }));
-            }
-            stretch.clear();
-        };
-        for frame in &self.frames {
-            match frame {
-                Some(frame) => stretch.push(frame.joints_in_human),
-                None => {
-                    flush_stretch(&mut stretch, &mut frames, smoother);
-                    frames.push(None);
-                }
-            }
-        }
-        flush_stretch(&mut stretch, &mut frames, smoother);
-        Motion {
-            fps: self.fps,
-            frames,
-        }
     }
 
     /// The motion at fractional frame position `position` (frames since the start): the frame there, or between
@@ -249,6 +203,8 @@ pub struct RunConfig {
     /// Tracking within this distance of the last commanded target counts as on target, mm. Default 2 (the twin's
     /// reach check).
     pub reach_tolerance_mm: f64,
+    /// What a live run does when the source stalls or the person leaves.
+    pub live: stream::LiveConfig,
 }
 
 impl Default for RunConfig {
@@ -259,6 +215,7 @@ impl Default for RunConfig {
             retarget: RetargetConfig::default(),
             session: SessionConfig::default(),
             reach_tolerance_mm: 2.0,
+            live: stream::LiveConfig::default(),
         }
     }
 }
@@ -315,7 +272,13 @@ impl RunConfig {
 ///   time, streamed moves that a newer one took over excepted); until then, the tracking samples below;
 /// - `tracking_*`: the twin's tool versus the last move target, sampled during the run one tick after each move
 ///   was sent (its nominal duration), a sample beyond `reach_tolerance_mm` counting as a violation;
-/// - `latency_ms_*`: wall time from the tick that took a frame to the device's acknowledgement of its command.
+/// - `latency_ms_*`: measured per frame on the wall clock, from the moment the frame was available (grabbed,
+///   its presentation time reached under `--realtime`, or read from a file) to the moment the first command
+///   computed from it was written to the sink, the smoother's look-ahead wait included. On the simulated clock
+///   (`clock = "simulated"`, offline) this is the compute latency of a run going as fast as the CPU allows;
+/// - `fps`: frames processed per second of wall time (`frames / total_wall_s`), for every input;
+/// - `wall_s`: wall time of the stream (source start to the last tick; start-up homing, the final stop and the
+///   twin check excluded); `total_wall_s`: the whole run from the source's start to the summary.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct RunSummary {
     pub frames: u64,
@@ -363,6 +326,38 @@ pub struct RunSummary {
     pub twin_rejected_e22: Option<u64>,
     pub stop: StopReport,
     pub identity: ArmIdentity,
+    /// `wall` (live: camera, `--realtime`, `--real`) or `simulated` (offline: as fast as the CPU allows).
+    pub clock: RunClock,
+    pub latency_ms_max: f64,
+    /// Frames with a latency sample (those whose first command was written).
+    pub latency_samples: u64,
+    /// The smoother's look-ahead, frames (`None` for one that needs the whole stream), and in ms at `source_fps`.
+    pub lookahead_frames: Option<u64>,
+    pub lookahead_ms: f64,
+    pub source_fps: f64,
+    pub smoother: String,
+    /// Live sources: frames a newer one replaced before the estimator got to them.
+    pub frames_dropped: u64,
+    /// Commands produced while the source was still delivering (before its end).
+    pub commands_while_live: u64,
+    pub wall_s: f64,
+    pub total_wall_s: f64,
+    /// Live safety: stalls (no new frame for `live.stall_ms`), seconds held in them, whether one ended the run
+    /// (slow stop and home), returns home because nobody was in the picture, and the source's failure if any.
+    pub source_stalls: u64,
+    pub stall_held_s: f64,
+    pub stall_stopped: bool,
+    pub lost_person_homes: u64,
+    pub source_failure: Option<String>,
+}
+
+/// Which clock a run went on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunClock {
+    #[default]
+    Simulated,
+    Wall,
 }
 
 impl RunSummary {
@@ -439,8 +434,8 @@ pub struct TickReport {
     pub work_s: f64,
 }
 
-/// The keys every run summary (`--json`) starts with, for every input kind (issue 9's schema).
-pub const SUMMARY_KEYS: [&str; 10] = [
+/// The keys every run summary (`--json`) has, for every input kind.
+pub const SUMMARY_KEYS: [&str; 17] = [
     "frames",
     "frames_with_pose",
     "fps",
@@ -451,6 +446,13 @@ pub const SUMMARY_KEYS: [&str; 10] = [
     "max_reach_error_mm",
     "latency_ms_p50",
     "latency_ms_p95",
+    "latency_ms_max",
+    "lookahead_frames",
+    "frames_dropped",
+    "commands_while_live",
+    "wall_s",
+    "clock",
+    "smoother",
 ];
 
 /// Everything a run produced.
@@ -463,11 +465,9 @@ pub struct RunOutcome {
     pub error: Option<SessionError>,
 }
 
-/// Settles the twin this long after the last command before the final sample, s.
-const SETTLE_S: f64 = 0.5;
-
-/// Runs a motion through the configured smoother and the retargeter into a session (started here). Never panics on a device failure: the
-/// failure ends the run, the safe stop is attempted, and the outcome says what happened.
+/// Runs a motion through the configured smoother and the retargeter into a session (started here), as a stream
+/// ([`stream::MotionSource`]). Never panics on a device failure: the failure ends the run, the safe stop is
+/// attempted, and the outcome says what happened.
 pub fn run_motion(
     motion: &Motion,
     config: &RunConfig,
@@ -484,65 +484,76 @@ pub fn run_motion_observed(
     config: &RunConfig,
     session: &mut Session,
     interrupted: &AtomicBool,
-    mut observer: Option<&mut dyn FnMut(TickReport)>,
+    observer: Option<&mut dyn FnMut(TickReport)>,
+) -> RunOutcome {
+    let mut source = stream::MotionSource::new(motion.clone());
+    let mut hooks = stream::Hooks {
+        on_tick: observer,
+        ..stream::Hooks::default()
+    };
+    run_source(&mut source, config, session, interrupted, &mut hooks)
+}
+
+/// The one run: starts the session, streams `source` through it ([`stream::stream`]), ends with the safe stop
+/// and fills the summary.
+pub fn run_source(
+    source: &mut dyn stream::PoseSource,
+    config: &RunConfig,
+    session: &mut Session,
+    interrupted: &AtomicBool,
+    hooks: &mut stream::Hooks<'_>,
 ) -> RunOutcome {
     let mut summary = RunSummary {
-        frames: motion.frames.len() as u64,
-        frames_with_pose: motion.frames.iter().filter(|f| f.is_some()).count() as u64,
-        fps: motion.fps,
         command_rate_hz: config.retarget.command_rate_hz,
         device: session.device(),
         end: EndReason::Finished,
+        smoother: config.smoother.clone(),
+        clock: if session.clock().is_simulated() {
+            RunClock::Simulated
+        } else {
+            RunClock::Wall
+        },
+        playback_speed: 1.0,
         ..RunSummary::default()
     };
+    let started = Instant::now();
     let mut tracking = Vec::new();
-    let mut latencies_ms = Vec::new();
-    let retargeter = Retargeter::new(
+    let mut retarget = RetargetStats::default();
+    // A setting that cannot be used ends the run before the arm is touched.
+    if let Err(error) = Retargeter::new(
         config.retarget.clone(),
         Kinematics::new(crate::arm::kinematics::EndEffector::Normal),
-    );
-    // A setting that cannot be used ends the run before the arm is touched.
-    let refused = |mut summary: RunSummary, reason: String| {
-        summary.end = EndReason::Error(reason);
-        RunOutcome {
+    ) {
+        summary.end = EndReason::Error(error.to_string());
+        return RunOutcome {
             summary,
-            tracking: Vec::new(),
-            retarget: RetargetStats::default(),
+            tracking,
+            retarget,
             error: None,
-        }
-    };
-    let mut retargeter = match retargeter {
-        Ok(r) => r,
-        Err(error) => return refused(summary, error.to_string()),
-    };
-
-    let smoothed = match config.build_smoother() {
-        Ok(Some(mut smoother)) => motion.smoothed(smoother.as_mut()),
-        Ok(None) => motion.clone(),
-        Err(error) => return refused(summary, error.to_string()),
-    };
-    summary.playback_speed = config.playback_speed(&smoothed);
+        };
+    }
+    if let Err(error) = config.build_smoother() {
+        summary.end = EndReason::Error(error.to_string());
+        return RunOutcome {
+            summary,
+            tracking,
+            retarget,
+            error: None,
+        };
+    }
     let error = match session.start() {
         Ok(identity) => {
             summary.identity = identity;
-            stream_motion(
-                &smoothed,
-                config,
-                session,
-                &mut retargeter,
-                interrupted,
-                &mut tracking,
-                &mut latencies_ms,
-                &mut summary,
-                &mut observer,
-            )
-            .err()
+            let outcome = stream::stream(source, config, session, interrupted, &mut summary, hooks);
+            tracking = outcome.tracking;
+            retarget = outcome.retarget;
+            outcome.error
         }
         Err(error) => Some(error),
     };
     if let Some(error) = &error {
         summary.end = EndReason::Error(error.to_string());
-    } else if interrupted.load(Ordering::SeqCst) {
+    } else if interrupted.load(Ordering::SeqCst) && summary.end == EndReason::Finished {
         summary.end = EndReason::Interrupted;
     }
     summary.stop = session.stop();
@@ -569,7 +580,6 @@ pub fn run_motion_observed(
         .into_iter()
         .find(|(name, _)| name == "twin")
         .map(|(_, s)| s.rejected_e22);
-    let retarget = retargeter.stats();
     summary.ticks = retarget.ticks;
     summary.clipped = retarget.clipped;
     summary.clipped_share = if retarget.ticks_with_pose > 0 {
@@ -604,209 +614,16 @@ pub fn run_motion_observed(
         .filter(|e| **e > config.reach_tolerance_mm)
         .count() as u64;
     summary.max_reach_error_mm = summary.tracking_error_mm_max;
-    latencies_ms.sort_by(f64::total_cmp);
-    summary.latency_ms_p50 = percentile(&latencies_ms, 0.5);
-    summary.latency_ms_p95 = percentile(&latencies_ms, 0.95);
+    summary.lookahead_ms = summary.lookahead_frames.map_or(0.0, |frames| {
+        frames as f64 * 1e3 / summary.source_fps.max(1e-9)
+    });
+    summary.total_wall_s = started.elapsed().as_secs_f64();
+    summary.fps = summary.frames as f64 / summary.total_wall_s.max(1e-9);
     RunOutcome {
         summary,
         tracking,
         retarget,
         error,
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn stream_motion(
-    motion: &Motion,
-    config: &RunConfig,
-    session: &mut Session,
-    retargeter: &mut Retargeter<Kinematics>,
-    interrupted: &AtomicBool,
-    tracking: &mut Vec<TrackingSample>,
-    latencies_ms: &mut Vec<f64>,
-    summary: &mut RunSummary,
-    observer: &mut Option<&mut dyn FnMut(TickReport)>,
-) -> Result<(), SessionError> {
-    let tick_s = config.retarget.tick_s();
-    let started_s = session.clock().now_s();
-    let speed = summary.playback_speed;
-    let ticks = (motion.duration_s() / speed / tick_s).floor() as u64;
-    // Lead-in: the arm starts at home, often far from where the person's wrist maps to. The motion's clock waits
-    // on its first frame until the commanded target has got there (at most LEAD_IN_MAX_S), so that no part of
-    // the motion is spent on that approach; the approach is not counted as following.
-    let mut leading_in = motion.frames.first().is_some_and(|f| f.is_some());
-    let mut lead_in_ticks = 0_u64;
-    let max_lead_in_ticks = (LEAD_IN_MAX_S / tick_s).ceil() as u64;
-    // Wall instants of the ticks whose commands are awaiting an answer, by G-code body.
-    let mut waiting_since: HashMap<String, Instant> = HashMap::new();
-    // The last move sent, to compare the tool with one tick later.
-    let mut last_move: Option<Vector3<f64>> = None;
-    let mut last_mapped: Option<Vector3<f64>> = None;
-    let mut k = 0_u64;
-    while k < ticks + lead_in_ticks {
-        if interrupted.load(Ordering::SeqCst) {
-            break;
-        }
-        let mut t = started_s + k as f64 * tick_s;
-        session.clock_mut().wait_until(t);
-        // On the wall clock a stall (a slow disk, a busy CPU) must not be made up by a burst of commands: the
-        // ticks that were missed are skipped, and the step limit holds per real tick.
-        let behind = ((session.clock().now_s() - t) / tick_s).floor();
-        if behind >= 1.0 {
-            let skipped = behind as u64;
-            summary.ticks_skipped += skipped;
-            k += skipped;
-            t += skipped as f64 * tick_s;
-            if leading_in {
-                lead_in_ticks = k;
-            }
-            if k >= ticks + lead_in_ticks {
-                break;
-            }
-        }
-        // Sample the twin before this tick's command: the previous one has had its nominal duration.
-        for event in session.pump(Duration::ZERO)? {
-            stop_on_fault(session, config, &event)?;
-        }
-        let tool_now = observer
-            .is_some()
-            .then(|| session.twin_tool_in_robot_mm().map(Vector3::from))
-            .flatten();
-        let tracked_before = tracking.len();
-        if let (Some(target), Some(tool)) = (last_move.take(), session.twin_tool_in_robot_mm()) {
-            tracking.push(TrackingSample {
-                t_s: t - started_s,
-                target_in_robot_mm: target,
-                tool_in_robot_mm: Vector3::from(tool),
-                mapped_in_robot_mm: last_mapped.take(),
-            });
-        }
-        let tick_started = Instant::now();
-        let motion_tick = if leading_in { 0 } else { k - lead_in_ticks };
-        let (frame_index, sampled) = motion.at((motion_tick as f64 * tick_s * speed) * motion.fps);
-        let frame: Option<&HumanFrame> = (*sampled).as_ref();
-        let tick = retargeter.tick(frame.map(HumanFrame::observation));
-        last_mapped = tick
-            .mapped_in_robot_mm
-            .filter(|_| !tick.clipped && !leading_in);
-        if leading_in {
-            lead_in_ticks += 1;
-            let arrived = tick.goal_in_robot_mm.is_none_or(|goal| {
-                (retargeter.commanded_in_robot_mm() - goal).norm() <= config.retarget.deadband_mm
-            });
-            if arrived || lead_in_ticks >= max_lead_in_ticks {
-                leading_in = false;
-                summary.lead_in_s = lead_in_ticks as f64 * tick_s;
-            }
-        }
-        let latencies_before = latencies_ms.len();
-        let mut rejected_e22 = 0u32;
-        if let Some(target) = tick.command {
-            for command in target.commands() {
-                summary.commands += 1;
-                if let Ok(body) = command.to_gcode() {
-                    waiting_since.insert(body, tick_started);
-                }
-                session.submit(&command)?;
-                if let ArmCommand::MoveTo { target_mm, .. } = command {
-                    last_move = Some(target_mm);
-                }
-            }
-        }
-        let wait = if session.primary_is_simulated() {
-            Duration::ZERO
-        } else if session.clock().is_simulated() {
-            // A real device on a simulated clock (a deterministic check of the serial path): wait for every
-            // answer, so that the flow control decides exactly as with the twin in process.
-            Duration::from_secs_f64(config.session.stream.reply_timeout_s)
-        } else {
-            Duration::from_secs_f64(tick_s * 0.5)
-        };
-        for event in session.pump(wait)? {
-            stop_on_fault(session, config, &event)?;
-            match event {
-                StreamEvent::Acked { command, .. } => {
-                    if let Some(since) = waiting_since.remove(&command) {
-                        latencies_ms.push(since.elapsed().as_secs_f64() * 1e3);
-                    }
-                }
-                StreamEvent::Rejected { command, .. } => {
-                    rejected_e22 += 1;
-                    waiting_since.remove(&command);
-                    if last_move.is_some() && command.starts_with("G0") {
-                        last_move = None;
-                    }
-                }
-                _ => {}
-            }
-        }
-        // Superseded targets never get an answer; forget them once they are clearly stale.
-        waiting_since.retain(|_, since| since.elapsed() < Duration::from_secs(5));
-        if let Some(observe) = observer.as_mut() {
-            observe(TickReport {
-                tick: k,
-                t_s: t - started_s,
-                frame_index,
-                frame: frame.cloned(),
-                retarget: tick,
-                move_in_robot_mm: tick
-                    .command
-                    .filter(|c| c.move_position)
-                    .map(|c| c.position_in_robot_mm),
-                tool_in_robot_mm: tool_now,
-                tracking: tracking.get(tracked_before).copied(),
-                rejected_e22,
-                latencies_ms: latencies_ms.get(latencies_before..).unwrap_or(&[]).to_vec(),
-                work_s: tick_started.elapsed().as_secs_f64(),
-            });
-        }
-        k += 1;
-    }
-    session.drain()?;
-    let now = session.clock().now_s();
-    session.clock_mut().wait_until(now + SETTLE_S);
-    session.pump(Duration::ZERO)?;
-    if let (Some(target), Some(tool)) = (last_move, session.twin_tool_in_robot_mm()) {
-        tracking.push(TrackingSample {
-            t_s: session.clock().now_s() - started_s,
-            target_in_robot_mm: target,
-            tool_in_robot_mm: Vector3::from(tool),
-            mapped_in_robot_mm: last_mapped,
-        });
-    }
-    Ok(())
-}
-
-/// Ends the stream on an answer that leaves the arm's state unknown: an error other than E22 (counted) and E23
-/// (backed off and resent), an unknown-command echo (a bug on our side), or no answer within the reply timeout (the arm's state is
-/// then unknown). The caller's safe stop is then the only thing sent.
-fn stop_on_fault(
-    session: &Session,
-    config: &RunConfig,
-    event: &StreamEvent,
-) -> Result<(), SessionError> {
-    match event {
-        StreamEvent::Failed {
-            command,
-            code,
-            payload,
-            ..
-        } => Err(SessionError::Refused {
-            device: session.device(),
-            command: command.clone(),
-            detail: format!("E{code} {payload}").trim_end().to_string(),
-        }),
-        StreamEvent::UnknownCommand { echoed, .. } => Err(SessionError::Refused {
-            device: session.device(),
-            command: echoed.clone(),
-            detail: "the firmware does not know this command (echo:Unknown command)".to_string(),
-        }),
-        StreamEvent::TimedOut { command, .. } => Err(SessionError::NoAnswer {
-            device: session.device(),
-            command: command.clone(),
-            timeout_s: config.session.stream.reply_timeout_s,
-        }),
-        _ => Ok(()),
     }
 }
 
@@ -901,28 +718,7 @@ mod tests {
     }
 
     #[test]
-    fn smoothing_keeps_gaps_and_frame_count() {
-        let mut pose = [Vector3::zeros(); JOINT_COUNT];
-        let frames = (0..30)
-            .map(|i| {
-                pose[crate::skeleton::joint::RIGHT_WRIST] = Vector3::new(i as f64 * 0.01, 0.0, 0.0);
-                (i != 12).then_some(HumanFrame {
-                    joints_in_human: pose,
-                    covariance_in_human_m2: None,
-                })
-            })
-            .collect();
-        let motion = Motion { fps: 30.0, frames };
-        let mut smoother = RunConfig::default().build_smoother().unwrap().unwrap();
-        let smoothed = motion.smoothed(smoother.as_mut());
-        assert_eq!(smoothed.frames.len(), 30);
-        assert!(smoothed.frames[12].is_none());
-        assert_eq!(smoothed.frames.iter().filter(|f| f.is_some()).count(), 29);
-        // A straight line stays a straight line under Savitzky–Golay.
-        let x = smoothed.frames[20].as_ref().unwrap().joints_in_human
-            [crate::skeleton::joint::RIGHT_WRIST]
-            .x;
-        assert!((x - 0.20).abs() < 1e-9, "{x}");
+    fn unknown_smoothers_are_refused() {
         assert!(
             RunConfig {
                 smoother: "nonsense".into(),

@@ -1,14 +1,13 @@
-//! Frame sources into the pipeline: an estimator (video, image folder, camera, joint file) → the [`Motion`] that
-//! `run_motion` follows, with per-frame timings; and live pacing that drops stale frames.
+//! Frame sources into the streaming pipeline: decoded frames (video, image folder, camera) through a per-frame
+//! model (BlazePose) into [`PoseSource`] frames in the human frame, each stamped with the instant it became
+//! available; and live pacing that drops stale frames.
 //!
-//! Offline, every frame is estimated as fast as the CPU allows ("push everything, then flush"). Live (a camera,
-//! or a file paced at its own frame rate with `--realtime`), frames arrive on the wall clock and the estimator
-//! always takes the newest one: a frame that arrives while the previous one is still being estimated replaces
-//! the waiting one instead of queueing behind it ([`LatestFrame`]). A dropped frame's slot in the motion holds the
-//! last estimate, so the arm holds rather than replays stale frames.
-//!
-//! After estimation the motion goes through the same code as `esfp run --joints`: [`follow_in_twin`] runs
-//! [`run_motion`] against the twin with the command log beside it and the twin's replay check of that log.
+//! Offline (a file without `--realtime`) frames are decoded ahead on their own thread ([`Prefetch`]) and every
+//! one is estimated. Live (a camera, or a file paced at its own frame rate with `--realtime`), frames arrive on
+//! the wall clock and the estimator always takes the newest one: a frame that arrives while the previous one is
+//! still being estimated replaces the waiting one instead of queueing behind it ([`LatestFrame`]). A live
+//! source's reader starts when the pipeline starts it ([`PoseSource::start`]), so that the arm's start-up homing
+//! does not eat the beginning of a video.
 
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -19,77 +18,135 @@ use std::time::Instant;
 use crate::arm::link::{RecorderSink, SinkError};
 use crate::arm::session::{Clock, Session};
 use crate::estimate::source::{Frame, FrameSource, SourceError};
-use crate::estimate::{EstimateError, Estimator};
+use crate::estimate::{EstimateError, FrameModel};
+use crate::pipeline::stream::{Hooks, PoseSource, PoseSourceError, SourceFrame};
 use crate::pipeline::{
-    HumanFrame, Motion, PipelineError, RunConfig, RunOutcome, TickReport, human_from_camera,
-    percentile, run_motion_observed, twin_sink,
+    HumanFrame, PipelineError, RunConfig, RunOutcome, human_from_camera, run_source, twin_sink,
 };
 use crate::twin::Twin;
 use crate::twin::replay::{ReplaySettings, read_log, replay};
 
-/// What estimating a whole source produced.
-#[derive(Debug, Clone, Default)]
-pub struct EstimatedMotion {
-    /// Frames in the human frame at the source's rate (dropped frames hold the previous estimate).
-    pub motion: Motion,
-    /// Frames the estimator processed.
-    pub frames_estimated: u64,
-    pub frames_with_pose: u64,
-    /// Live sources: frames replaced by a newer one before the estimator got to them.
-    pub frames_dropped: u64,
-    /// Compute time of each processed frame (waiting for the next picture excluded), ms.
-    pub estimate_ms: Vec<f64>,
-    /// Wall time of the whole estimation, s.
-    pub wall_s: f64,
+/// Decoded frames: prefetched from a file, or the newest of a live source.
+pub enum Frames {
+    Buffered(Box<dyn FrameSource + Send>),
+    Live(LatestFrame),
 }
 
-/// Estimates every frame of `estimator` into a motion in the human frame. `on_frame(done, total)` is called after
-/// each frame (progress bars); `should_stop` ends the stream early (Ctrl-C, a frame limit).
-pub fn estimate_motion(
-    estimator: &mut dyn Estimator,
-    fallback_fps: f64,
-    on_frame: &mut dyn FnMut(u64, Option<u64>),
-    should_stop: &dyn Fn(u64) -> bool,
-) -> Result<EstimatedMotion, EstimateError> {
-    let fps = estimator
-        .fps_hint()
-        .filter(|fps| fps.is_finite() && *fps > 0.0)
-        .unwrap_or(fallback_fps);
-    let total = estimator.frame_count_hint();
-    let rotation = human_from_camera();
-    let started = Instant::now();
-    let mut out = EstimatedMotion::default();
-    let mut frames: Vec<Option<HumanFrame>> = Vec::new();
-    while !should_stop(out.frames_estimated) {
-        let asked = Instant::now();
-        let Some(estimated) = estimator.next_estimate()? else {
-            break;
+/// A frame source and a per-frame model as a [`PoseSource`]: joints in the human frame.
+pub struct EstimatingSource<M> {
+    frames: Frames,
+    model: M,
+    frame: Frame,
+    fps: f64,
+    limit: Option<u64>,
+    taken: u64,
+}
+
+impl<M: FrameModel + Send> EstimatingSource<M> {
+    /// `fallback_fps` where the source states no rate (an image folder's configured rate); at most `limit` frames.
+    pub fn new(frames: Frames, model: M, fallback_fps: f64, limit: Option<u64>) -> Self {
+        let hint = match &frames {
+            Frames::Buffered(source) => source.fps_hint(),
+            Frames::Live(source) => source.fps_hint(),
         };
-        out.estimate_ms.push(asked.elapsed().as_secs_f64() * 1e3);
-        out.frames_estimated += 1;
-        let frame = estimated.pose.map(|pose| HumanFrame {
-            joints_in_human: pose.joints_in_camera.map(|j| rotation * j),
-            covariance_in_human_m2: None,
-        });
-        out.frames_with_pose += u64::from(frame.is_some());
-        // A live source skipped frames: their slots hold the last estimate (the arm holds, nothing is invented).
-        let slot = usize::try_from(estimated.index).unwrap_or(usize::MAX);
-        while frames.len() < slot {
-            let previous = frames.last().cloned().flatten();
-            frames.push(previous);
-            out.frames_dropped += 1;
+        EstimatingSource {
+            frames,
+            model,
+            frame: Frame::default(),
+            fps: hint
+                .filter(|f| f.is_finite() && *f > 0.0)
+                .unwrap_or(fallback_fps),
+            limit,
+            taken: 0,
         }
-        frames.push(frame);
-        on_frame(out.frames_estimated, total);
     }
-    out.wall_s = started.elapsed().as_secs_f64();
-    out.motion = Motion { fps, frames };
-    Ok(out)
+
+    /// Total frames when the container states it.
+    pub fn frame_count_hint(&self) -> Option<u64> {
+        let count = match &self.frames {
+            Frames::Buffered(source) => source.frame_count_hint(),
+            Frames::Live(source) => source.frame_count_hint(),
+        };
+        match (count, self.limit) {
+            (Some(n), Some(m)) => Some(n.min(m)),
+            (n, None) => n,
+            (None, m) => m,
+        }
+    }
+}
+
+impl<M: FrameModel + Send> PoseSource for EstimatingSource<M> {
+    fn start(&mut self) {
+        if let Frames::Live(source) = &self.frames {
+            source.start();
+        }
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, PoseSourceError> {
+        if self.limit.is_some_and(|m| self.taken >= m) {
+            return Ok(None);
+        }
+        let (available, live) = match &mut self.frames {
+            Frames::Buffered(source) => {
+                if !source
+                    .next_frame(&mut self.frame)
+                    .map_err(EstimateError::from)?
+                {
+                    return Ok(None);
+                }
+                (Instant::now(), false)
+            }
+            Frames::Live(source) => match source
+                .next_stamped(&mut self.frame)
+                .map_err(EstimateError::from)?
+            {
+                Some(at) => (at, true),
+                None => return Ok(None),
+            },
+        };
+        self.taken += 1;
+        let started = Instant::now();
+        let pose = self.model.estimate_frame(&self.frame)?;
+        let estimate_ms = started.elapsed().as_secs_f64() * 1e3;
+        let rotation = human_from_camera();
+        Ok(Some(SourceFrame {
+            index: self.frame.index,
+            // Offline the frame's slot in the motion is its index (the tick sampling is then independent of
+            // container timestamps); live, what the source stamped.
+            time_s: if live {
+                self.frame.time_s
+            } else {
+                self.frame.index as f64 / self.fps
+            },
+            available,
+            frame: pose.map(|pose| HumanFrame {
+                joints_in_human: pose.joints_in_camera.map(|j| rotation * j),
+                covariance_in_human_m2: None,
+            }),
+            estimate_ms,
+        }))
+    }
+
+    fn fps_hint(&self) -> Option<f64> {
+        Some(self.fps)
+    }
+
+    fn is_live(&self) -> bool {
+        matches!(self.frames, Frames::Live(_))
+    }
+
+    fn frames_dropped(&self) -> u64 {
+        match &self.frames {
+            Frames::Live(source) => source.dropped(),
+            Frames::Buffered(_) => 0,
+        }
+    }
 }
 
 /// A source paced on the wall clock whose consumer always gets the newest frame: a reader thread decodes (and, for
 /// a file, waits until each frame's presentation time), overwriting the one waiting frame; the consumer blocks only
-/// while nothing new has arrived.
+/// while nothing new has arrived. The source is opened at once (a missing camera fails here), read from
+/// [`LatestFrame::start`] on.
 pub struct LatestFrame {
     shared: Arc<(Mutex<Slot>, Condvar)>,
     frame_count: Option<u64>,
@@ -99,9 +156,11 @@ pub struct LatestFrame {
 
 #[derive(Default)]
 struct Slot {
-    frame: Option<Frame>,
+    /// The newest frame and when it became available.
+    frame: Option<(Frame, Instant)>,
     ended: Option<Result<(), SourceError>>,
     dropped: u64,
+    go: bool,
     stop: bool,
 }
 
@@ -130,6 +189,16 @@ impl LatestFrame {
                     }
                 };
                 let (lock, ready) = &*reader_shared;
+                {
+                    let Ok(mut slot) = lock.lock() else { return };
+                    while !slot.go && !slot.stop {
+                        let Ok(next) = ready.wait(slot) else { return };
+                        slot = next;
+                    }
+                    if slot.stop {
+                        return;
+                    }
+                }
                 let started = Instant::now();
                 let mut spare = Frame::default();
                 loop {
@@ -146,7 +215,8 @@ impl LatestFrame {
                     }
                     match outcome {
                         Ok(true) => {
-                            if let Some(stale) = slot.frame.replace(std::mem::take(&mut spare)) {
+                            let fresh = (std::mem::take(&mut spare), Instant::now());
+                            if let Some((stale, _)) = slot.frame.replace(fresh) {
                                 slot.dropped += 1;
                                 spare = stale;
                             }
@@ -174,25 +244,34 @@ impl LatestFrame {
         })
     }
 
+    /// Starts reading (and, for a paced file, its clock). Idempotent.
+    pub fn start(&self) {
+        if let Ok(mut slot) = self.shared.0.lock() {
+            slot.go = true;
+        }
+        self.shared.1.notify_all();
+    }
+
     /// Frames that a newer one replaced before they were taken.
     pub fn dropped(&self) -> u64 {
         self.shared.0.lock().map_or(0, |slot| slot.dropped)
     }
-}
 
-impl FrameSource for LatestFrame {
-    fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError> {
+    /// The newest frame and when it became available, waiting for one; `None` at the end. Starts the reader
+    /// if nobody did.
+    pub fn next_stamped(&mut self, frame: &mut Frame) -> Result<Option<Instant>, SourceError> {
+        self.start();
         let (lock, ready) = &*self.shared;
         let mut slot = lock.lock().map_err(|_| SourceError::ThreadLost)?;
         loop {
-            if let Some(newest) = slot.frame.take() {
+            if let Some((newest, at)) = slot.frame.take() {
                 *frame = newest;
-                return Ok(true);
+                return Ok(Some(at));
             }
             match slot.ended.take() {
                 Some(Ok(())) => {
                     slot.ended = Some(Ok(()));
-                    return Ok(false);
+                    return Ok(None);
                 }
                 Some(Err(error)) => {
                     slot.ended = Some(Ok(()));
@@ -202,6 +281,12 @@ impl FrameSource for LatestFrame {
             }
             slot = ready.wait(slot).map_err(|_| SourceError::ThreadLost)?;
         }
+    }
+}
+
+impl FrameSource for LatestFrame {
+    fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError> {
+        Ok(self.next_stamped(frame)?.is_some())
     }
 
     fn frame_count_hint(&self) -> Option<u64> {
@@ -218,6 +303,7 @@ impl Drop for LatestFrame {
         if let Ok(mut slot) = self.shared.0.lock() {
             slot.stop = true;
         }
+        self.shared.1.notify_all();
         // The reader may be blocked in the decoder; it sees `stop` after its current frame and exits.
         if let Some(worker) = self.worker.take() {
             let _ = worker.join();
@@ -225,7 +311,7 @@ impl Drop for LatestFrame {
     }
 }
 
-/// Why a motion could not be followed in the twin.
+/// Why a run in the twin could not be set up or checked.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FollowError {
@@ -235,17 +321,17 @@ pub enum FollowError {
     Pipeline(#[from] PipelineError),
 }
 
-/// Follows a motion in the twin (simulated clock) with the command log written to `log_path`, then takes the
-/// reach numbers from the twin's replay check of that log, as `esfp run --joints` does. Every tick goes to
-/// `observer` when there is one (a recording).
+/// Streams `source` into the twin (simulated clock) with the command log written to `log_path`, then takes the
+/// reach numbers from the twin's replay check of that log, as `esfp run` does.
 pub fn follow_in_twin(
-    motion: &Motion,
+    source: &mut dyn PoseSource,
     config: &RunConfig,
     replay_settings: &ReplaySettings,
     log_path: &Path,
     interrupted: &AtomicBool,
-    observer: Option<&mut dyn FnMut(TickReport)>,
+    hooks: &mut Hooks<'_>,
 ) -> Result<RunOutcome, FollowError> {
+    let started = Instant::now();
     let recorder = RecorderSink::create(log_path)?;
     let twin = twin_sink().map_err(PipelineError::from)?;
     let mut session = Session::new(
@@ -254,7 +340,7 @@ pub fn follow_in_twin(
         vec![Box::new(recorder)],
         Clock::simulated(),
     );
-    let mut outcome = run_motion_observed(motion, config, &mut session, interrupted, observer);
+    let mut outcome = run_source(source, config, &mut session, interrupted, hooks);
     // The log is flushed when the session (and its recorder) goes.
     drop(session);
     let lines = read_log(log_path).map_err(PipelineError::from)?;
@@ -264,31 +350,14 @@ pub fn follow_in_twin(
         replay_settings,
     );
     outcome.summary.apply_twin_check(&report);
+    outcome.summary.total_wall_s = started.elapsed().as_secs_f64();
+    outcome.summary.fps = outcome.summary.frames as f64 / outcome.summary.total_wall_s.max(1e-9);
     Ok(outcome)
-}
-
-/// Latency percentiles of frame-in → command-out compute: each frame's estimate time plus the per-frame share of
-/// smoothing plus the downstream (retarget, encode, device answer) percentile. Adding the stages' percentiles
-/// bounds the percentile of the sum from above, so these are conservative.
-pub fn latency_percentiles_ms(
-    estimate_ms: &[f64],
-    smoothing_ms_per_frame: f64,
-    downstream_ms_p50: f64,
-    downstream_ms_p95: f64,
-) -> (f64, f64) {
-    let mut sorted = estimate_ms.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    (
-        percentile(&sorted, 0.5) + smoothing_ms_per_frame + downstream_ms_p50,
-        percentile(&sorted, 0.95) + smoothing_ms_per_frame + downstream_ms_p95,
-    )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimate::{EstimatedFrame, EstimatorStats, PoseEstimate};
-    use nalgebra::Vector3;
 
     /// Frames as fast as asked, each stamped with its index, `count` in all.
     struct Counter {
@@ -327,12 +396,15 @@ mod tests {
         .unwrap();
         let mut frame = Frame::default();
         let mut seen = Vec::new();
-        while live.next_frame(&mut frame).unwrap() {
+        let mut stamps = Vec::new();
+        while let Some(at) = live.next_stamped(&mut frame).unwrap() {
             seen.push(frame.index);
+            stamps.push(at);
             // Slower than the source (5 ms per frame): frames pile up behind us unless stale ones are dropped.
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
         assert!(seen.windows(2).all(|w| w[0] < w[1]), "{seen:?}");
+        assert!(stamps.windows(2).all(|w| w[0] <= w[1]));
         assert!(seen.len() < 25, "a backlog was delivered: {seen:?}");
         assert_eq!(live.dropped() as usize + seen.len(), 40);
         assert_eq!(
@@ -342,58 +414,22 @@ mod tests {
         );
     }
 
-    /// Estimates that skip frames like a live source: a pose at every index in `indices`.
-    struct Skipping {
-        indices: Vec<u64>,
-        at: usize,
-    }
-
-    impl Estimator for Skipping {
-        fn next_estimate(&mut self) -> Result<Option<EstimatedFrame>, EstimateError> {
-            let Some(&index) = self.indices.get(self.at) else {
-                return Ok(None);
-            };
-            self.at += 1;
-            let mut joints_in_camera = [Vector3::zeros(); crate::skeleton::JOINT_COUNT];
-            joints_in_camera[0] = Vector3::new(index as f64, 0.0, 0.0);
-            Ok(Some(EstimatedFrame {
-                index,
-                time_s: index as f64 / 30.0,
-                pose: Some(PoseEstimate {
-                    joints_in_camera,
-                    visibility: [1.0; crate::skeleton::JOINT_COUNT],
-                    joints_in_image_px: None,
-                    score: 1.0,
-                }),
-            }))
-        }
-        fn stats(&self) -> EstimatorStats {
-            EstimatorStats::default()
-        }
-    }
-
     #[test]
-    fn dropped_frames_hold_the_last_estimate_at_the_source_rate() {
-        let mut estimator = Skipping {
-            indices: vec![0, 1, 4, 5, 9],
-            at: 0,
-        };
-        let mut calls = 0;
-        let estimated =
-            estimate_motion(&mut estimator, 30.0, &mut |_, _| calls += 1, &|_| false).unwrap();
-        assert_eq!(calls, 5);
-        assert_eq!(estimated.frames_estimated, 5);
-        assert_eq!(estimated.frames_dropped, 5);
-        assert_eq!(estimated.motion.frames.len(), 10);
-        assert_eq!(estimated.motion.fps, 30.0);
-        // Camera x is the human frame's y (left).
-        let left = |k: usize| estimated.motion.frames[k].as_ref().unwrap().joints_in_human[0].y;
-        assert_eq!(
-            (0..10).map(left).collect::<Vec<_>>(),
-            vec![0.0, 1.0, 1.0, 1.0, 4.0, 5.0, 5.0, 5.0, 5.0, 9.0]
-        );
-        assert_eq!(estimated.estimate_ms.len(), 5);
-        let (p50, p95) = latency_percentiles_ms(&[1.0, 2.0, 3.0, 4.0], 0.5, 1.0, 2.0);
-        assert_eq!((p50, p95), (3.5, 6.5));
+    fn a_live_source_waits_for_its_start() {
+        let live = LatestFrame::spawn(
+            || {
+                Ok(Counter {
+                    next: 0,
+                    count: 5,
+                    pace_s: 0.001,
+                })
+            },
+            true,
+        )
+        .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        // Nothing was read (so nothing was dropped) before the start.
+        assert_eq!(live.dropped(), 0);
+        assert!(live.shared.0.lock().unwrap().frame.is_none());
     }
 }

@@ -77,6 +77,8 @@ pub enum RecordError {
     },
     #[error("flushing the recording {} failed: {message}", path.display())]
     Flush { path: PathBuf, message: String },
+    #[error("a recording needs a destination: a file, --connect or --spawn")]
+    NoDestination,
     #[error("the recording's writer thread stopped unexpectedly")]
     WriterGone,
     #[error("cannot read the recording {}: {source}", path.display())]
@@ -195,11 +197,45 @@ pub struct Finished {
     pub series: report::RunSeries,
 }
 
+/// Where a recording goes: a file, a running viewer or server (`rerun+http://HOST:PORT/proxy`), a viewer
+/// spawned for the run; any of them together.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RecordTarget {
+    pub file: Option<PathBuf>,
+    pub connect: Option<String>,
+    pub spawn: bool,
+}
+
+impl RecordTarget {
+    /// The rerun SDK's default address of a local viewer or server.
+    pub const DEFAULT_URL: &'static str = "rerun+http://127.0.0.1:9876/proxy";
+
+    pub fn is_empty(&self) -> bool {
+        self.file.is_none() && self.connect.is_none() && !self.spawn
+    }
+
+    /// The destinations in words.
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(file) = &self.file {
+            parts.push(file.display().to_string());
+        }
+        if let Some(url) = &self.connect {
+            parts.push(url.clone());
+        }
+        if self.spawn {
+            parts.push("a spawned viewer".to_string());
+        }
+        parts.join(" + ")
+    }
+}
+
 /// A recording being written. Dropping it without [`Recorder::finish`] still ends the writer, but loses the
 /// error report.
 #[cfg(feature = "record")]
 pub struct Recorder {
     path: PathBuf,
+    file: bool,
     sender: Option<mpsc::Sender<RecordEvent>>,
     worker: Option<JoinHandle<Result<Finished, RecordError>>>,
 }
@@ -208,34 +244,84 @@ pub struct Recorder {
 impl Recorder {
     /// Opens `path` (creating its folder) and starts the writer thread; the default layout is embedded.
     pub fn create(path: &Path, settings: RecorderSettings) -> Result<Self, RecordError> {
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Self::open(
+            &RecordTarget {
+                file: Some(path.to_path_buf()),
+                ..RecordTarget::default()
+            },
+            settings,
+        )
+    }
+
+    /// Opens every destination of `target` at once (a file, a running viewer or server, a viewer spawned here),
+    /// through the SDK's own sinks, and starts the writer thread. Everything is written while the run goes.
+    pub fn open(target: &RecordTarget, settings: RecorderSettings) -> Result<Self, RecordError> {
+        let path = target.file.clone().unwrap_or_default();
+        let create_error = |source| RecordError::Create {
+            path: target
+                .file
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(target.describe())),
+            source,
+        };
+        if let Some(parent) = target
+            .file
+            .as_deref()
+            .and_then(Path::parent)
+            .filter(|p| !p.as_os_str().is_empty())
+        {
             std::fs::create_dir_all(parent).map_err(|source| RecordError::Folder {
                 path: parent.to_path_buf(),
                 source,
             })?;
         }
-        let stream = sdk::RecordingStreamBuilder::new("esfp")
+        let builder = sdk::RecordingStreamBuilder::new("esfp")
             .recording_name(settings.name.clone())
-            .with_blueprint(blueprint::default_blueprint())
-            .save(path)
-            .map_err(|source| RecordError::Create {
-                path: path.to_path_buf(),
-                source,
-            })?;
+            .with_blueprint(blueprint::default_blueprint());
+        let connect_url = if target.spawn {
+            // The SDK's own spawn: a viewer from PATH (or the one already listening on the port).
+            let spawned =
+                sdk::spawn(&sdk::SpawnOptions::default()).map_err(|e| create_error(e.into()))?;
+            Some(format!("rerun+http://127.0.0.1:{}/proxy", spawned.port))
+        } else {
+            target.connect.clone()
+        };
+        let stream = match (&target.file, connect_url) {
+            (Some(file), None) => builder.save(file).map_err(create_error)?,
+            (None, Some(url)) => builder.connect_grpc_opts(url).map_err(create_error)?,
+            (Some(file), Some(url)) => {
+                let uri = match url.parse::<sdk::external::re_uri::RedapUri>() {
+                    Ok(sdk::external::re_uri::RedapUri::Proxy(uri)) => uri,
+                    _ => return Err(create_error(sdk::RecordingStreamError::NotAProxyEndpoint)),
+                };
+                let file_sink =
+                    sdk::sink::FileSink::new(file).map_err(|e| create_error(e.into()))?;
+                let sinks: Vec<Box<dyn sdk::sink::LogSink>> =
+                    vec![Box::new(file_sink), Box::new(sdk::sink::GrpcSink::new(uri))];
+                builder.set_sinks(sinks).map_err(create_error)?
+            }
+            (None, None) => return Err(RecordError::NoDestination),
+        };
         let (sender, receiver) = mpsc::channel();
-        let worker_path = path.to_path_buf();
+        let worker_path = path.clone();
         let worker = std::thread::Builder::new()
             .name("esfp-record".to_string())
             .spawn(move || writer::run(stream, settings, receiver, &worker_path))
             .map_err(|source| RecordError::Write {
-                path: path.to_path_buf(),
+                path: path.clone(),
                 source,
             })?;
         Ok(Recorder {
-            path: path.to_path_buf(),
+            path,
+            file: target.file.is_some(),
             sender: Some(sender),
             worker: Some(worker),
         })
+    }
+
+    /// The recording file, when the target has one (a viewer-only recording has none).
+    pub fn file(&self) -> Option<&Path> {
+        self.file.then_some(self.path.as_path())
     }
 
     pub fn path(&self) -> &Path {
@@ -290,6 +376,14 @@ impl Recorder {
         Err(RecordError::Unavailable)
     }
 
+    pub fn open(_target: &RecordTarget, _settings: RecorderSettings) -> Result<Self, RecordError> {
+        Err(RecordError::Unavailable)
+    }
+
+    pub fn file(&self) -> Option<&Path> {
+        None
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -309,17 +403,25 @@ impl Recorder {
 }
 
 /// Ends a run's recording: logs the summary into it, waits for the writer, and writes the report folder next to
-/// it. Returns what was logged and the report's path.
+/// it (when the recording has a file). Returns what was logged and the report's path.
 pub fn finish_run(
     recorder: Recorder,
     title: &str,
     summary: &serde_json::Value,
-) -> Result<(Finished, PathBuf), RecordError> {
+) -> Result<(Finished, Option<PathBuf>), RecordError> {
     recorder.send(RecordEvent::Summary {
         markdown: format!("# {title}\n\n{}", report::summary_markdown(summary)),
     });
-    let path = recorder.path().to_path_buf();
+    let path = recorder.file().map(Path::to_path_buf);
     let finished = recorder.finish()?;
-    let report = report::write_run_report(&path, title, summary, &finished.series)?;
+    let report = match path {
+        Some(path) => Some(report::write_run_report(
+            &path,
+            title,
+            summary,
+            &finished.series,
+        )?),
+        None => None,
+    };
     Ok((finished, report))
 }
