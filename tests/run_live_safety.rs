@@ -70,6 +70,8 @@ fn run(
         .filter_map(|line| {
             let rest = line.strip_prefix("t=")?;
             let (t, command) = rest.split_once(' ')?;
+            // `#<sequence> <G-code> ; <comment>`
+            let command = command.split_once(' ').map_or(command, |(_, c)| c);
             let command = command.split(" ;").next()?.trim().to_string();
             Some((t.parse().ok()?, command))
         })
@@ -119,7 +121,9 @@ fn a_source_that_stops_mid_run_holds_then_stops_slowly_and_goes_home() {
         .find(|(_, l)| l.starts_with("G0 ") && !l.contains("X200 Y0 Z150"))
         .map(|(t, _)| *t)
         .unwrap();
-    let stall_from_s = first_move_s + 3.0 + config.live.stall_ms / 1e3 + 0.2;
+    // The motion's clock starts after the lead-in (the arm's approach from home); the last frame is at 3 s of
+    // motion, the stall is declared `stall_ms` later.
+    let stall_from_s = first_move_s + summary.lead_in_s + 3.0 + config.live.stall_ms / 1e3 + 0.1;
     let after_stall = streamed_moves_between(&lines, stall_from_s, f64::INFINITY);
     assert_eq!(after_stall, 0, "moves during or after the stall:\n{text}");
     // The end: quick stop, then the slow move home.
@@ -160,7 +164,8 @@ fn a_person_who_leaves_is_held_then_the_arm_goes_home_and_follows_again() {
     let mut steps = frames(0.0, 3.0, true);
     steps.extend(frames(3.0, 3.0 + config.live.lost_person_s + 2.0, false));
     let back_s = 3.0 + config.live.lost_person_s + 2.0;
-    steps.extend(frames(back_s, back_s + 3.0, true));
+    // Back long enough for the arm to get home (slowly) and follow again.
+    steps.extend(frames(back_s, back_s + 14.0, true));
     let mut source = ScriptedSource::new(FPS, steps);
     let (outcome, lines, text) = run(&mut source);
     let summary = &outcome.summary;

@@ -257,6 +257,8 @@ pub struct Hooks<'a> {
 const SETTLE_S: f64 = 0.5;
 /// Frames the upstream thread may run ahead of an offline command loop.
 const OFFLINE_QUEUE: usize = 16;
+/// Margin after the computed travel time of a return home before following again, s.
+const HOME_SETTLE_S: f64 = 0.5;
 /// How often a live run hands over its status line, s.
 const STATUS_EVERY_S: f64 = 0.25;
 
@@ -266,7 +268,9 @@ fn run_upstream(
     mut smoother: Option<Box<dyn Smoother>>,
     to_loop: SyncSender<Upstream>,
     stop: &AtomicBool,
+    stall_s: f64,
 ) {
+    let mut previous_time_s: Option<f64> = None;
     // Frames pushed into the smoother and not yet emitted, oldest first.
     let mut pending: VecDeque<StreamFrame> = VecDeque::new();
     let mut out = Vec::new();
@@ -322,6 +326,18 @@ fn run_upstream(
             raw: item.frame,
             estimate_ms: item.estimate_ms,
         };
+        // A stall (no frame for longer than the stall limit) also breaks the stream: the frames after it are not
+        // smoothed together with the ones before.
+        let after_stall = previous_time_s.is_some_and(|t| frame.time_s - t > stall_s);
+        previous_time_s = Some(frame.time_s);
+        if after_stall && let Some(smoother) = smoother.as_mut() {
+            smoother.flush(&mut out);
+            if !forward(&mut pending, &mut out) {
+                return;
+            }
+            pending.clear();
+            smoother.reset();
+        }
         match (smoother.as_mut(), frame.raw.as_ref()) {
             (Some(smoother), Some(raw)) => {
                 let pose = raw.joints_in_human;
@@ -539,7 +555,7 @@ pub fn stream(
         let upstream = std::thread::Builder::new()
             .name("esfp-upstream".into())
             .spawn_scoped(scope, || {
-                run_upstream(source, smoother, to_loop, &stop_upstream)
+                run_upstream(source, smoother, to_loop, &stop_upstream, config.live.stall_ms / 1e3)
             });
         if let Err(error) = upstream {
             summary.end = crate::arm::session::EndReason::Error(format!(
@@ -638,6 +654,7 @@ fn command_loop(
     let mut measured_up_to: Option<u64> = None;
     let mut hold_since: Option<(Hold, f64)> = None;
     let mut homed_for_lost_person = false;
+    let mut homing_until_s: Option<f64> = None;
     let mut stall_counted = false;
     let mut next_status_s = 0.0;
     let mut last_used: Option<u64> = None;
@@ -823,6 +840,9 @@ fn command_loop(
                 target_mm: Kinematics::HOME_MM,
                 feedrate_mm_per_min: config.session.return_feed_mm_min,
             })?;
+            let distance_mm = (retargeter.commanded_in_robot_mm() - Vector3::from(Kinematics::HOME_MM)).norm();
+            let speed_mm_s = (config.session.return_feed_mm_min / 60.0).max(1.0);
+            homing_until_s = Some(now_s + distance_mm / speed_mm_s + HOME_SETTLE_S);
             summary.lost_person_homes += 1;
             homed_for_lost_person = true;
             if let Ok(fresh) = new_retargeter() {
