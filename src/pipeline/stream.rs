@@ -800,7 +800,10 @@ fn command_loop(
             });
         }
         let tick_started = Instant::now();
-        let observed = if hold == Hold::Stalled {
+        // While the arm travels home after nobody was in view, it is not given targets: the fresh retargeter
+        // starts from home once the arm is there.
+        let going_home = homing_until_s.is_some_and(|until| now_s < until);
+        let observed = if hold == Hold::Stalled || going_home {
             None
         } else {
             sampled.as_ref()
