@@ -349,7 +349,7 @@ fn test_photos() -> Option<std::path::PathBuf> {
 }
 
 #[test]
-fn run_real_from_images_estimates_first_then_sends_what_the_offline_run_sends() {
+fn run_real_from_images_streams_and_sends_what_the_offline_run_sends() {
     let Some(photos) = test_photos() else {
         return;
     };
@@ -366,7 +366,8 @@ fn run_real_from_images_estimates_first_then_sends_what_the_offline_run_sends() 
         summary_path,
         stderr,
     } = offline_then_real(dir.path(), &input);
-    assert!(stderr.contains("now following them on"), "{stderr}");
+    // Streamed on the wall clock (not estimated first), the twin mirroring the port.
+    assert!(stderr.contains("streaming to the arm on"), "{stderr}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
     assert_eq!(summary["device"], format!("serial {}", emulate.path));
