@@ -555,7 +555,13 @@ pub fn stream(
         let upstream = std::thread::Builder::new()
             .name("esfp-upstream".into())
             .spawn_scoped(scope, || {
-                run_upstream(source, smoother, to_loop, &stop_upstream, config.live.stall_ms / 1e3)
+                run_upstream(
+                    source,
+                    smoother,
+                    to_loop,
+                    &stop_upstream,
+                    config.live.stall_ms / 1e3,
+                )
             });
         if let Err(error) = upstream {
             summary.end = crate::arm::session::EndReason::Error(format!(
@@ -843,7 +849,8 @@ fn command_loop(
                 target_mm: Kinematics::HOME_MM,
                 feedrate_mm_per_min: config.session.return_feed_mm_min,
             })?;
-            let distance_mm = (retargeter.commanded_in_robot_mm() - Vector3::from(Kinematics::HOME_MM)).norm();
+            let distance_mm =
+                (retargeter.commanded_in_robot_mm() - Vector3::from(Kinematics::HOME_MM)).norm();
             let speed_mm_s = (config.session.return_feed_mm_min / 60.0).max(1.0);
             homing_until_s = Some(now_s + distance_mm / speed_mm_s + HOME_SETTLE_S);
             summary.lost_person_homes += 1;
