@@ -405,7 +405,7 @@ fn a_missing_camera_fails_fast_naming_the_device_and_sends_nothing() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     if stderr.contains("scripts/setup") {
-        eprintln!("SKIPPED: the BlazePose models are not installed: {stderr}");
+        crate::util::skip(&format!("the BlazePose models are not installed: {stderr}"));
         return;
     }
     assert!(!output.status.success(), "{stderr}");

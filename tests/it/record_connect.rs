@@ -16,7 +16,7 @@ fn rerun_cli() -> Option<PathBuf> {
 #[test]
 fn connect_delivers_the_recordings_entities_to_a_running_server() {
     let Some(cli) = rerun_cli() else {
-        eprintln!("SKIPPED: the rerun CLI is not installed (run scripts/setup)");
+        crate::util::skip("the rerun CLI is not installed (run scripts/setup)");
         return;
     };
     let dir = tempfile::tempdir().unwrap();

@@ -37,7 +37,9 @@ fn demo(mode: MappingMode) -> RunSummary {
 
 fn wave_clip(mode: MappingMode) -> Option<RunSummary> {
     if !Path::new(CLIP).exists() {
-        eprintln!("SKIPPED: {CLIP} is missing; the benchmark rows of the wave clip did not run");
+        crate::util::skip(&format!(
+            "{CLIP} is missing; the benchmark rows of the wave clip did not run"
+        ));
         return None;
     }
     let clip = esfp::motion::load_bvh(Path::new(CLIP)).unwrap();
