@@ -109,9 +109,12 @@ pub fn execute(
             recorder.tick(report);
         }
     };
+    // Without a smoother the ticks carry the estimator's own skeleton already: sending it again would draw every
+    // frame twice.
+    let ticks_carry_raw = run_config.smoother == "none";
     let mut on_frame = move |frame: &StreamFrame| {
         if let Some(recorder) = recorder {
-            record_frame(recorder, frame);
+            record_frame(recorder, frame, !ticks_carry_raw);
         }
     };
     let wants_status = on_status.is_some();
@@ -171,8 +174,8 @@ fn check_log_with_twin_settings(
 }
 
 /// The estimator's own skeleton and compute time of a frame, beside the smoothed one the ticks carry.
-fn record_frame(recorder: &Recorder, frame: &StreamFrame) {
-    if let Some(raw) = &frame.raw {
+fn record_frame(recorder: &Recorder, frame: &StreamFrame, with_raw: bool) {
+    if let Some(raw) = frame.raw.as_ref().filter(|_| with_raw) {
         recorder.send(RecordEvent::Skeletons {
             frame_index: frame.index,
             t_s: frame.time_s,

@@ -191,8 +191,12 @@ fn frames_with_no_person_move_nothing_but_home_and_say_so() {
         dir.path(),
     );
     assert_eq!(code, 0);
-    assert!(stderr.contains("(0 with a pose), 0 commands"), "{stderr}");
-    assert!(stderr.contains("no frame had a person"), "{stderr}");
+    assert!(stderr.contains("(0 with a pose, 0 dropped)"), "{stderr}");
+    assert!(stderr.contains("; 0 commands"), "{stderr}");
+    assert!(
+        stderr.contains("no person was found in any of the 60 frames"),
+        "{stderr}"
+    );
     let log = std::fs::read_to_string(dir.path().join("summary.gcode")).unwrap();
     let moves: Vec<&str> = log.lines().filter(|l| l.contains(" G0 ")).collect();
     assert!(
