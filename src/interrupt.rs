@@ -13,7 +13,7 @@ use std::sync::{Arc, OnceLock};
 ///
 /// # Errors
 /// The operating system refused the handlers; the message names the signal.
-pub fn flag() -> Result<Arc<AtomicBool>, std::io::Error> {
+pub fn flag() -> Result<&'static AtomicBool, std::io::Error> {
     static FLAG: OnceLock<Result<Arc<AtomicBool>, String>> = OnceLock::new();
     FLAG.get_or_init(|| {
         let flag = Arc::new(AtomicBool::new(false));
@@ -26,6 +26,7 @@ pub fn flag() -> Result<Arc<AtomicBool>, std::io::Error> {
         }
         Ok(flag)
     })
-    .clone()
-    .map_err(std::io::Error::other)
+    .as_ref()
+    .map(|flag| flag.as_ref())
+    .map_err(|why| std::io::Error::other(why.clone()))
 }

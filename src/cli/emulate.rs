@@ -4,7 +4,7 @@
 //! as to the arm.
 
 use std::io::{ErrorKind, Read, Write};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -41,26 +41,6 @@ pub struct EmulateArgs {
     verbose: bool,
 }
 
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_interrupt(_signal: libc::c_int) {
-    // Only an atomic store: async-signal-safe.
-    INTERRUPTED.store(true, Ordering::SeqCst);
-}
-
-fn install_interrupt_handler() -> Result<()> {
-    for signal in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: the handler only stores to an atomic, which is async-signal-safe, and it lives for the whole
-        // program.
-        let previous =
-            unsafe { libc::signal(signal, on_interrupt as *const () as libc::sighandler_t) };
-        if previous == libc::SIG_ERR {
-            anyhow::bail!("cannot install a handler for signal {signal}");
-        }
-    }
-    Ok(())
-}
-
 fn make_plant(args: &EmulateArgs) -> Result<Box<dyn Plant>> {
     match args.plant {
         PlantKind::Ideal => {
@@ -90,7 +70,7 @@ pub fn run(args: EmulateArgs) -> Result<()> {
         ..EmulatorConfig::default()
     };
     let mut emulator = Emulator::new(plant, config);
-    install_interrupt_handler()?;
+    let interrupted = esfp::interrupt::flag()?;
     // The slave end stays open here too, so that a client closing it does not end the emulator (reads on the
     // master would fail with EIO while no slave is open).
     let (mut master, slave) = TTYPort::pair().context("cannot create a pseudo-terminal")?;
@@ -106,7 +86,7 @@ pub fn run(args: EmulateArgs) -> Result<()> {
     let mut pending = Vec::<u8>::new();
     let mut buffer = [0u8; 1024];
     let mut last = Instant::now();
-    while !INTERRUPTED.load(Ordering::SeqCst) {
+    while !interrupted.load(Ordering::SeqCst) {
         let mut output = Vec::new();
         match master.read(&mut buffer) {
             Ok(count) => pending.extend_from_slice(&buffer[..count]),

@@ -159,15 +159,9 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
     Exit::Failure
 }
 
-/// Writes `text` to `<path>.partial` and renames it to `path`, so a reader never sees half a file.
+/// Writes `text` atomically ([`esfp::files::write_atomically`]); a failure names the output path.
 pub fn write_atomically(path: &Path, text: &str) -> anyhow::Result<()> {
     use anyhow::Context;
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = PathBuf::from(partial);
-    let written = std::fs::write(&partial, text).and_then(|()| std::fs::rename(&partial, path));
-    if written.is_err() {
-        let _ = std::fs::remove_file(&partial);
-    }
-    written.with_context(|| OutputPath(path.to_path_buf()))
+    esfp::files::write_atomically(path, text.as_bytes())
+        .with_context(|| OutputPath(path.to_path_buf()))
 }

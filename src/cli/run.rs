@@ -11,7 +11,7 @@
 //! or the run was interrupted with Ctrl-C (after the safe stop).
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
@@ -98,24 +98,17 @@ pub struct RunArgs {
     pub verbose: u8,
 }
 
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
+/// The Ctrl-C flag the run polls; a flag nothing sets when the handlers could not be installed (the warning
+/// from [`install_interrupt_handler`] says so).
 pub(crate) fn interrupted() -> &'static AtomicBool {
-    &INTERRUPTED
+    static NEVER: AtomicBool = AtomicBool::new(false);
+    esfp::interrupt::flag().unwrap_or(&NEVER)
 }
 
-extern "C" fn on_sigint(_signal: libc::c_int) {
-    // Only an atomic store: the one thing that is safe inside a signal handler.
-    INTERRUPTED.store(true, Ordering::SeqCst);
-}
-
+/// Installs the Ctrl-C handling before any device is opened, so that an interrupt ends in the safe stop.
 pub(crate) fn install_interrupt_handler() {
-    let handler: extern "C" fn(libc::c_int) = on_sigint;
-    // SAFETY: the handler only performs an atomic store, which is async-signal-safe; it is installed once, before
-    // any device is opened, and replaces the default action (terminate) so that the run can stop the arm.
-    unsafe {
-        libc::signal(libc::SIGINT, handler as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, handler as libc::sighandler_t);
+    if let Err(error) = esfp::interrupt::flag() {
+        tracing::warn!("{error}: Ctrl-C will end the program without the safe stop");
     }
 }
 
