@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from model import PARENTS, WINDOW
-from noise import PROFILES, corrupt
+from noise import corrupt_named
 
 # Frames of clean context kept on each side of a window before noising, so the temporal jitter's moving average
 # (width 7) sees real neighbours instead of reflecting at the window's edge.
@@ -48,8 +48,11 @@ def load_split(directory: Path, split: str) -> Split:
 class WindowSampler:
     """Draws random windows (clip-weighted by length) with fresh noise on every call."""
 
-    def __init__(self, split: Split, seed: int, padded_fraction: float = 0.15):
+    def __init__(self, split: Split, seed: int, padded_fraction: float = 0.15, bodies=None):
+        """`bodies`: a `bodies.Bodies` that retargets every window onto a drawn body before noising (None: the
+        clips' own bodies)."""
         self.split = split
+        self.bodies = bodies
         self.rng = np.random.default_rng(seed)
         self.generator = torch.Generator().manual_seed(seed)
         self.padded_fraction = padded_fraction
@@ -72,13 +75,15 @@ class WindowSampler:
         seg = offsets[:, None] - NOISE_MARGIN + np.arange(span)[None, :]
         seg_clamped = np.clip(seg, 0, lengths[:, None] - 1)
         clean_segment = self.joints[torch.from_numpy(starts[:, None] + seg_clamped)]
+        if self.bodies is not None:
+            clean_segment = self.bodies.apply(clean_segment, self.rng)
         if profiles is None:
             noisy_segment = clean_segment
         else:
             noisy_segment = torch.empty_like(clean_segment)
             for name in set(profiles):
                 rows = torch.tensor([i for i, p in enumerate(profiles) if p == name])
-                noisy_segment[rows] = corrupt(clean_segment[rows], PROFILES[name], self.generator)
+                noisy_segment[rows] = corrupt_named(clean_segment[rows], name, self.generator)
         frame = offsets[:, None] + np.arange(WINDOW)[None, :]
         frame_clamped = np.clip(frame, 0, lengths[:, None] - 1)
         in_segment = torch.from_numpy(frame_clamped - offsets[:, None] + NOISE_MARGIN)
@@ -89,8 +94,9 @@ class WindowSampler:
         return noisy, clean, valid
 
 
-def fixed_windows(split: Split, stride: int, limit: int, profile: str, seed: int):
-    """A reproducible evaluation set: full windows every `stride` frames, noised once."""
+def fixed_windows(split: Split, stride: int, limit: int, profile: str, seed: int, bodies=None):
+    """A reproducible evaluation set: full windows every `stride` frames (on drawn bodies if `bodies`), noised
+    once."""
     sampler = WindowSampler(split, seed, padded_fraction=0.0)
     rng = np.random.default_rng(seed)
     picks = []
@@ -106,7 +112,9 @@ def fixed_windows(split: Split, stride: int, limit: int, profile: str, seed: int
         part = picks[chunk : chunk + 256]
         index = np.stack([np.clip(o - NOISE_MARGIN + np.arange(span), 0, n - 1) + s for s, n, o in part])
         clean_segment = sampler.joints[torch.from_numpy(index)]
-        noisy_segment = corrupt(clean_segment, PROFILES[profile], generator)
+        if bodies is not None:
+            clean_segment = bodies.apply(clean_segment, rng)
+        noisy_segment = corrupt_named(clean_segment, profile, generator)
         clean_all.append(clean_segment[:, NOISE_MARGIN : NOISE_MARGIN + WINDOW])
         noisy_all.append(noisy_segment[:, NOISE_MARGIN : NOISE_MARGIN + WINDOW])
     return torch.cat(noisy_all), torch.cat(clean_all)

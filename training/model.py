@@ -236,8 +236,11 @@ def bone_vectors(joints: torch.Tensor) -> torch.Tensor:
 
 
 def _rest_of(rest: torch.Tensor, joints: list[int], like: torch.Tensor) -> torch.Tensor:
-    """Rest directions [24, 3] of `joints`, components first and shaped to broadcast against `like` [3, *S, n]."""
-    return rest[joints].T.reshape((3,) + (1,) * (like.dim() - 2) + (len(joints),))
+    """Rest directions of `joints`, components first and shaped to broadcast against `like` [3, *S, n]. `rest` is
+    either one skeleton's [24, 3] or per window, components first [3, B, 1, 24] (see `Hpstm.window_rest`)."""
+    if rest.dim() == 2:
+        return rest[joints].T.reshape((3,) + (1,) * (like.dim() - 2) + (len(joints),))
+    return _take(rest, joints)
 
 
 def _place(level: int, parent_positions, parent_rotations, rest, lengths):
@@ -369,9 +372,11 @@ class DecoderLayer(nn.Module):
 
 class Hpstm(nn.Module):
     def __init__(self, dim=128, heads=4, encoder_layers=3, decoder_layers=3, ff=256, window=WINDOW,
-                 rest_directions: torch.Tensor | None = None, initial_rank: int = 192):
+                 rest_directions: torch.Tensor | None = None, initial_rank: int = 192, adaptive_rest: bool = True):
         super().__init__()
         self.window = window
+        # False rebuilds models trained before the per-window layout (`window_rest`) existed.
+        self.adaptive_rest = adaptive_rest
         rest = default_rest_directions() if rest_directions is None else rest_directions.float()
         self.register_buffer("rest", rest)
         # Initial estimate: rank-limited linear map from the flattened canonical window to the flattened clean
@@ -399,6 +404,24 @@ class Hpstm(nn.Module):
             bias = self.covariance_head.bias.view(JOINTS, 6)
             bias.zero_()
             bias[:, :3] = 0.5  # softplus(0.5) ~ 1 cm standard deviation to start with
+
+    def window_rest(self, initial: torch.Tensor) -> torch.Tensor:
+        """Rest directions per window, components first [3, B, 1, 24]: the fixed ones, but for the children of the
+        pelvis and spine3, whose layout is the body's (hips beside or below the pelvis, collars on or off the
+        neck-shoulder line differ between rigs, people and the estimator) and is read off the window's initial
+        estimate: each child's direction in the frame its siblings span, averaged over the window. With one fixed
+        layout the decoder could only rotate a wrong rigid shape onto a body it does not fit."""
+        joints = to_components(initial)  # [3, B, T, 24]
+        zero = joints[:1, :, :1, :1] * 0.0  # [1, B, 1, 1]: broadcasts the fixed directions to the batch
+        columns = [self.rest[j].reshape(3, 1, 1, 1) + zero for j in range(JOINTS)]
+        for parent, children in MULTI_CHILD_FRAMES.items():
+            origin = joints[..., parent : parent + 1]
+            directions = [_unit(joints[..., c : c + 1] - origin) for c in children]
+            frame = _frame(*directions)  # [3 component, 3 column, B, T, 1]
+            for child, direction in zip(children, directions):
+                local = (frame * direction.unsqueeze(1)).sum(0).mean(dim=2, keepdim=True)  # [3, B, 1, 1]
+                columns[child] = _unit(local)
+        return torch.cat(columns, dim=-1)
 
     def initial_estimate(self, canonical: torch.Tensor) -> torch.Tensor:
         flat = canonical.reshape(-1, self.window * JOINTS * 3)
@@ -474,7 +497,7 @@ class Hpstm(nn.Module):
         # Kinematics components first (see mm3): [3, 3, B, T, 24] matrices, [3, B, T, 24] positions.
         correction = _quaternion_matrix(to_components(_normalize(correction_q)))
 
-        rest = self.rest
+        rest = self.window_rest(initial) if self.adaptive_rest else self.rest
         initial_lengths = bone_vectors(initial).norm(dim=-1).mean(dim=1)  # [B, 23], one per window
         lengths = initial_lengths * torch.exp(self.length_head(q.mean(dim=1)))
         global_initial = _inverse_kinematics(to_components(initial), rest, lengths.unsqueeze(1))

@@ -5,6 +5,7 @@ The reference implementation is the Rust `esfp::noise` module; this file follows
 of both agree (fixture written by `make_fixtures.py`).
 """
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -70,3 +71,89 @@ def corrupt(clean: torch.Tensor, profile: Profile, generator: torch.Generator | 
         offset = profile.outlier_amplitude_m * (2.0 * torch.rand(x.shape, generator=g, device=x.device) - 1.0)
         x = x + hit * offset
     return x
+
+
+# ---- The estimator profile (`blazepose`): fitted to real BlazePose output by `fit_noise.py`, stored in
+# assets/models/noise_blazepose.json, implemented in Rust by `esfp::noise::estimator` (same definitions):
+# per sequence a horizontal camera ray at a uniform random azimuth; per axis class (image plane: the horizontal
+# axis across the ray and the vertical; depth: along the ray) an AR(1) process per joint and one shared by all
+# joints (the whole body moving in depth); then outliers (3-D Gaussian offsets), left/right swaps of a limb and
+# dropped frames (the previous noisy frame repeated).
+
+SWAP_CHAINS = [([16, 18, 20, 22], [17, 19, 21, 23]), ([1, 4, 7, 10], [2, 5, 8, 11])]  # arm, leg
+
+
+def _ar1(shape, sigma: torch.Tensor, rho: torch.Tensor, generator) -> torch.Tensor:
+    """AR(1) noise along dim 1 of `shape` [B, S, ...] with stationary sd `sigma` and lag-1 correlation `rho`
+    (both broadcast against shape[2:])."""
+    innovations = torch.randn(shape, generator=generator)
+    out = torch.empty(shape)
+    out[:, 0] = innovations[:, 0] * sigma
+    scale = torch.sqrt(1.0 - rho * rho) * sigma
+    for t in range(1, shape[1]):
+        out[:, t] = rho * out[:, t - 1] + scale * innovations[:, t]
+    return out
+
+
+def corrupt_estimator(clean: torch.Tensor, model: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+    """clean [B, S, 24, 3] -> noisy, by the fitted estimator model `model` (the JSON's "model" object)."""
+    g = generator
+    batch, frames = clean.shape[:2]
+    azimuth = 2 * math.pi * torch.rand(batch, generator=g)
+    ray = torch.stack([torch.cos(azimuth), torch.sin(azimuth), torch.zeros(batch)], -1)  # [B, 3]
+    across = torch.stack([-torch.sin(azimuth), torch.cos(azimuth), torch.zeros(batch)], -1)
+    up = torch.tensor([0.0, 0.0, 1.0]).expand(batch, 3)
+    joints = model["joints"]
+    tensor = lambda key: torch.tensor([j[key] for j in joints], dtype=torch.float32)
+    common = model["common"]
+    offsets = torch.zeros_like(clean)
+    for axis, kind in ((across, "plane"), (up, "plane"), (ray, "ray")):
+        per_joint = _ar1((batch, frames, 24), tensor(f"{kind}_sigma_m"), tensor(f"{kind}_rho"), g)
+        shared = _ar1((batch, frames, 1), torch.tensor(common[f"{kind}_sigma_m"]),
+                      torch.tensor(common[f"{kind}_rho"]), g)
+        offsets = offsets + (per_joint + shared)[..., None] * axis[:, None, None, :]
+    x = clean + offsets
+    if model["outlier_probability"] > 0:
+        hit = torch.rand(x.shape[:3] + (1,), generator=g) < model["outlier_probability"]
+        x = x + hit * model["outlier_sigma_m"] * torch.randn(x.shape, generator=g)
+    if model["swap_probability"] > 0:
+        length = max(int(round(model["swap_mean_frames"])), 1)
+        for left, right in SWAP_CHAINS:
+            start = torch.rand(batch, frames, generator=g) < model["swap_probability"] / length
+            swapped = torch.zeros(batch, frames, dtype=torch.bool)
+            for k in range(length):
+                swapped[:, k:] |= start[:, : frames - k]
+            source = x.clone()
+            rows = swapped[..., None, None]
+            x[:, :, left] = torch.where(rows, source[:, :, right], source[:, :, left])
+            x[:, :, right] = torch.where(rows, source[:, :, left], source[:, :, right])
+    if model["drop_probability"] > 0:
+        length = max(int(round(model["drop_mean_frames"])), 1)
+        start = torch.rand(batch, frames, generator=g) < model["drop_probability"] / length
+        dropped = torch.zeros(batch, frames, dtype=torch.bool)
+        for k in range(length):
+            dropped[:, k:] |= start[:, : frames - k]
+        for t in range(1, frames):
+            x[:, t] = torch.where(dropped[:, t, None, None], x[:, t - 1], x[:, t])
+    return x
+
+
+def load_estimator_profile(path) -> dict | None:
+    """The "model" object of a fitted profile file, or None when the file is absent."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text())["model"]
+
+
+# Estimator profiles loaded at run time (name -> the JSON's "model" object), beside the parametric PROFILES.
+ESTIMATOR_MODELS: dict[str, dict] = {}
+
+
+def corrupt_named(clean: torch.Tensor, name: str, generator: torch.Generator | None = None) -> torch.Tensor:
+    if name in ESTIMATOR_MODELS:
+        return corrupt_estimator(clean, ESTIMATOR_MODELS[name], generator)
+    return corrupt(clean, PROFILES[name], generator)

@@ -68,7 +68,8 @@ def weights_from_onnx(path: Path, architecture: dict) -> Hpstm:
 
     model = Hpstm(architecture["dim"], architecture["heads"], architecture["encoder_layers"],
                   architecture["decoder_layers"], architecture["ff"], architecture["window"],
-                  initial_rank=architecture["initial_rank"])
+                  initial_rank=architecture["initial_rank"],
+                  adaptive_rest=architecture.get("adaptive_rest", False))
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     if missing:

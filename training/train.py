@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bodies import Bodies
 from data import WindowSampler, fixed_windows, load_split
 from export import export_onnx
+from noise import ESTIMATOR_MODELS, load_estimator_profile
 from model import MULTI_CHILD_FRAMES, PARENTS, WINDOW, Hpstm, bone_vectors, default_rest_directions, \
     frame_from_children
 
@@ -143,9 +145,36 @@ def main():
     parser.add_argument("--eval-seconds", type=float, default=150.0)
     parser.add_argument("--val-windows", type=int, default=1500)
     parser.add_argument("--patience", type=int, default=6, help="evaluations without improvement before stage 3")
+    parser.add_argument("--mix", default="complex:0.55,train:0.2,blazepose:0.25",
+                        help="noise profiles of stages 2-3 with their shares; an estimator profile (blazepose) "
+                             "joins once its file exists (re-checked at every validation) and its share goes to "
+                             "the others until then")
+    parser.add_argument("--blazepose-profile", type=Path,
+                        default=Path(__file__).resolve().parent.parent / "assets/models/noise_blazepose.json")
+    parser.add_argument("--own-bodies", action="store_true",
+                        help="train on the clips' own skeletons only (no retargeting onto drawn bodies)")
+    parser.add_argument("--blazepose-layout", type=float, default=0.3,
+                        help="fraction of windows given the estimator's joint layout (estimate::smpl)")
+    parser.add_argument("--fixed-rest", action="store_true",
+                        help="one rest layout for every window instead of the window's own (Hpstm.window_rest)")
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
+    mix = {name: float(share) for name, share in (item.split(":") for item in args.mix.split(","))}
+
+    def refresh_estimator_profiles():
+        if "blazepose" in mix and "blazepose" not in ESTIMATOR_MODELS:
+            model = load_estimator_profile(args.blazepose_profile)
+            if model is not None:
+                ESTIMATOR_MODELS["blazepose"] = model
+                log(f"noise: blazepose profile {args.blazepose_profile} joins the mix")
+
+    def draw_profiles(batch: int) -> list[str]:
+        names = [n for n in mix if n != "blazepose" or n in ESTIMATOR_MODELS]
+        shares = np.array([mix[n] for n in names])
+        return [names[i] for i in sampler.rng.choice(len(names), size=batch, p=shares / shares.sum())]
+
+    refresh_estimator_profiles()
     torch.manual_seed(args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     budget = args.minutes * 60.0
@@ -156,12 +185,18 @@ def main():
     validation = load_split(args.data, "validation")
     log(f"train {len(train.joints)} frames / {len(train.clip_starts)} clips; "
         f"validation {len(validation.joints)} frames / {len(validation.clip_starts)} clips")
-    sampler = WindowSampler(train, args.seed)
+    bodies = None if args.own_bodies else Bodies(train.meta, blazepose_probability=args.blazepose_layout)
+    if bodies is not None:
+        log(f"bodies: {json.dumps(bodies.describe())}")
+    sampler = WindowSampler(train, args.seed, bodies=bodies)
     val_noisy, val_clean = fixed_windows(validation, stride=7, limit=args.val_windows, profile="complex", seed=12345)
 
+    if bodies is not None:
+        varied_noisy, varied_clean = fixed_windows(validation, stride=11, limit=300, profile="complex", seed=54321,
+                                                   bodies=bodies)
     rest = derive_rest_directions(train.joints, 50000, args.seed)
     model = Hpstm(args.dim, args.heads, args.layers, args.layers, args.ff, rest_directions=rest,
-                  initial_rank=args.rank)
+                  initial_rank=args.rank, adaptive_rest=not args.fixed_rest)
     fit_initial_regression(model, sampler, args.regression_windows)
     calibrate_lengths(model, sampler, 2048)
     log(f"parameters: {sum(p.numel() for p in model.parameters())}")
@@ -171,7 +206,7 @@ def main():
         f"k2 {per_position[WINDOW - 3]:.2f} k0 {per_position[WINDOW - 1]:.2f} mm")
 
     config = {"dim": args.dim, "heads": args.heads, "encoder_layers": args.layers, "decoder_layers": args.layers,
-              "ff": args.ff, "window": WINDOW, "initial_rank": args.rank}
+              "ff": args.ff, "window": WINDOW, "initial_rank": args.rank, "adaptive_rest": not args.fixed_rest}
     history = []
 
     def save(path: Path, extra: dict):
@@ -209,8 +244,7 @@ def main():
         if stage == 1:
             noisy, clean, valid = sampler.draw(args.batch, None)
         else:
-            profiles = ["complex" if r < 0.75 else "train" for r in sampler.rng.random(args.batch)]
-            noisy, clean, valid = sampler.draw(args.batch, profiles)
+            noisy, clean, valid = sampler.draw(args.batch, draw_profiles(args.batch))
 
         # Linear warm-up, then a cosine decay to 10% over stages 1-2.
         if stage < 3:
@@ -237,11 +271,15 @@ def main():
 
         if time.time() - last_eval > args.eval_seconds or time.time() - started > budget:
             last_eval = time.time()
+            refresh_estimator_profiles()
             per_position = mpjpe_per_position(model, val_noisy, val_clean)
             centre = per_position[CENTRE].item()
             entry = {"step": step, "stage": stage, "minutes": (time.time() - started) / 60,
                      "val_centre_mm": centre, "val_k2_mm": per_position[WINDOW - 3].item(),
                      "val_k0_mm": per_position[WINDOW - 1].item(), "val_mean_mm": per_position.mean().item()}
+            if bodies is not None:
+                entry["val_drawn_bodies_centre_mm"] = mpjpe_per_position(model, varied_noisy, varied_clean)[
+                    CENTRE].item()
             if stage == 3:
                 entry["coverage_single_window"] = coverage(model, val_noisy[:500], val_clean[:500])
             history.append(entry)

@@ -40,12 +40,86 @@ struct ClipEntry {
     mirrored: bool,
 }
 
+/// One body layout the training can retarget its clips onto: a pose as the loader makes it from that rig.
+#[derive(Serialize)]
+struct RigTemplate {
+    name: &'static str,
+    /// Where the pose comes from (a file's first frame, or the SMPL rest offsets).
+    source: String,
+    /// SMPL-24 joints, body frame, metres.
+    pose: Vec<[f64; 3]>,
+}
+
+/// The constants by which `estimate::smpl` places the joints BlazePose has no landmark for, so the training can
+/// give a clip the estimator's layout (pelvis at mid-hip, a straight spine) from this one source.
+#[derive(Serialize)]
+struct BlazeposeLayout {
+    spine_fractions: [f64; 3],
+    collar_toward_shoulder: f64,
+    collar_toward_pelvis: f64,
+    neck_toward_ears: f64,
+}
+
 #[derive(Serialize)]
 struct Index {
     fps: f64,
     joint_names: Vec<&'static str>,
     parents: Vec<i64>,
     clips: Vec<ClipEntry>,
+    rig_templates: Vec<RigTemplate>,
+    blazepose_layout: BlazeposeLayout,
+}
+
+/// The SMPL rest skeleton (the demo's) and the first frame of one file per rig of the shared data. A rig whose file
+/// is missing is left out with a warning: the templates widen the training's bodies, they are not its data.
+fn rig_templates() -> Vec<RigTemplate> {
+    use esfp::motion::dataset::{
+        CMU_ICLONE_ARCHIVE, CMU_RAW31_FILE, DS2_NORMAL_SUBSET, data_dir, extracted,
+    };
+    let rest: [nalgebra::Vector3<f64>; JOINT_COUNT] =
+        std::array::from_fn(|j| nalgebra::Vector3::from(motion::procedural::SMPL_REST_OFFSETS[j]));
+    let smpl = esfp::skeleton::forward_kinematics_from_offsets(
+        nalgebra::Vector3::new(0.0, 0.0, 0.95),
+        &[nalgebra::UnitQuaternion::identity(); JOINT_COUNT],
+        &rest,
+    );
+    let mut templates = vec![RigTemplate {
+        name: "smpl_rest",
+        source: "motion::procedural::SMPL_REST_OFFSETS".to_string(),
+        pose: smpl.iter().map(|p| [p.x, p.y, p.z]).collect(),
+    }];
+    let data = data_dir();
+    let first_in = |folder: Result<PathBuf, motion::MotionError>| -> Option<PathBuf> {
+        motion::bvh_files(&folder.ok()?).ok()?.into_iter().next()
+    };
+    let candidates = [
+        ("bandai_namco", first_in(Ok(data.join(DS2_NORMAL_SUBSET)))),
+        (
+            "cc_base",
+            first_in(extracted(&data.join(CMU_ICLONE_ARCHIVE))),
+        ),
+        ("cmu31", Some(data.join(CMU_RAW31_FILE))),
+    ];
+    for (name, file) in candidates {
+        let loaded = file.as_deref().map(motion::load_bvh);
+        match (file, loaded) {
+            (Some(file), Some(Ok(clip))) if !clip.frames.is_empty() => {
+                templates.push(RigTemplate {
+                    name,
+                    source: file.display().to_string(),
+                    pose: clip.frames[0].iter().map(|p| [p.x, p.y, p.z]).collect(),
+                })
+            }
+            (file, loaded) => eprintln!(
+                "warning: no {name} rig template ({}): {}",
+                file.map_or_else(|| "no file".to_string(), |f| f.display().to_string()),
+                loaded
+                    .and_then(Result::err)
+                    .map_or_else(String::new, |e| e.to_string())
+            ),
+        }
+    }
+    templates
 }
 
 pub fn run(command: DatasetCommand) -> Result<()> {
@@ -112,6 +186,20 @@ fn export(args: &ExportArgs) -> Result<()> {
         joint_names: JOINT_NAMES.to_vec(),
         parents: PARENTS.iter().map(|p| p.map_or(-1, |p| p as i64)).collect(),
         clips: entries,
+        rig_templates: rig_templates(),
+        blazepose_layout: {
+            use esfp::estimate::smpl;
+            BlazeposeLayout {
+                spine_fractions: [
+                    smpl::SPINE1_FRACTION,
+                    smpl::SPINE2_FRACTION,
+                    smpl::SPINE3_FRACTION,
+                ],
+                collar_toward_shoulder: smpl::COLLAR_TOWARD_SHOULDER,
+                collar_toward_pelvis: smpl::COLLAR_TOWARD_PELVIS,
+                neck_toward_ears: smpl::NECK_TOWARD_EARS,
+            }
+        },
     };
     let json = args.out.join(format!("{name}.json"));
     let text = serde_json::to_string_pretty(&index)?;

@@ -63,6 +63,8 @@ pub const BANDAI_DS1_ARCHIVE: &str =
 pub const BANDAI_DS2_ARCHIVE: &str =
     "mocap/bandai_namco/Bandai-Namco-Research-Motiondataset-2.tar.xz";
 pub const CMU_ICLONE_ARCHIVE: &str = "mocap/cmu/IClone-CMU-Mocap_subjects01-07_CCBase.tar.xz";
+/// CMU trial 01_01 on the raw 31-joint skeleton: in no split (the same trial is in the iClone set).
+pub const CMU_RAW31_FILE: &str = "mocap/cmu/cmu_01_01_raw31.bvh";
 /// Twenty raw dataset-2 clips of the `normal` style, for fast tests.
 pub const DS2_NORMAL_SUBSET: &str = "mocap/bandai_namco/ds2_normal_subset";
 
