@@ -190,6 +190,14 @@ impl CoverageSums {
         }
     }
 
+    /// Pools another set of counts into this one.
+    pub fn merge(&mut self, other: &CoverageSums) {
+        for (a, b) in self.inside.iter_mut().zip(other.inside) {
+            *a += b;
+        }
+        self.joints += other.joints;
+    }
+
     /// (1σ, 2σ, 3σ) fractions, or `None` when nothing was added.
     pub fn fractions(&self) -> Option<[f64; 3]> {
         (self.joints > 0).then(|| self.inside.map(|count| count as f64 / self.joints as f64))

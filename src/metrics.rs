@@ -140,6 +140,65 @@ impl MetricSums {
     }
 }
 
+/// Measures of a smoothed estimate that need no ground truth (real video): how steady its bones and how smooth its
+/// motion are, and how far it strays from the raw estimate it smoothed (so that over-smoothing shows).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct GtFreeMetrics {
+    /// Standard deviation of each bone's length over time, averaged over bones (frame-weighted over clips), m.
+    pub bone_std: f64,
+    /// Mean acceleration magnitude, m/frame².
+    pub mean_accel: f64,
+    /// Mean jerk magnitude, m/frame³.
+    pub mean_jerk: f64,
+    /// Mean distance of a smoothed joint from the raw one, m.
+    pub raw_deviation: f64,
+    /// 95th percentile of that distance over all (frame, joint), m.
+    pub raw_deviation_p95: f64,
+}
+
+/// Running sums behind [`GtFreeMetrics`]; the deviation percentile keeps every distance.
+#[derive(Clone, Debug, Default)]
+pub struct GtFreeSums {
+    sums: MetricSums,
+    deviations: Vec<f64>,
+}
+
+impl GtFreeSums {
+    /// Adds one stretch of smoothed frames and the raw estimate they came from.
+    pub fn add_clip(&mut self, smoothed: &[Pose], raw: &[Pose]) {
+        // Against the raw estimate as its "truth", MPJPE is the mean deviation; accelerations, jerk and bone std
+        // are the prediction's own and do not look at the second argument.
+        self.sums.add_clip(smoothed, raw);
+        for (p, r) in smoothed.iter().zip(raw) {
+            self.deviations
+                .extend(p.iter().zip(r).map(|(a, b)| (a - b).norm()));
+        }
+    }
+
+    pub fn merge(&mut self, other: &GtFreeSums) {
+        self.sums.merge(&other.sums);
+        self.deviations.extend_from_slice(&other.deviations);
+    }
+
+    pub fn means(&self) -> GtFreeMetrics {
+        let m = self.sums.means();
+        let mut sorted = self.deviations.clone();
+        sorted.sort_by(f64::total_cmp);
+        let p95 = if sorted.is_empty() {
+            f64::NAN
+        } else {
+            sorted[((sorted.len() as f64 * 0.95).ceil() as usize).clamp(1, sorted.len()) - 1]
+        };
+        GtFreeMetrics {
+            bone_std: m.bone_std,
+            mean_accel: m.mean_accel,
+            mean_jerk: m.mean_jerk,
+            raw_deviation: m.mpjpe,
+            raw_deviation_p95: p95,
+        }
+    }
+}
+
 /// Mean length of every bone over a clip: the canonical lengths for BoneMAE.
 pub fn mean_bone_lengths(frames: &[Pose]) -> [f64; BONE_COUNT] {
     let mut sum = [0.0; BONE_COUNT];
@@ -245,5 +304,28 @@ mod tests {
         sums.add_clip(&shifted[..2], &still[..2]);
         sums.add_clip(&still, &still);
         assert!((sums.means().mpjpe - 0.01 * 2.0 / 12.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn gt_free_measures_see_deviation_from_raw_and_the_smoothed_motion_only() {
+        let raw: Vec<Pose> = (0..50)
+            .map(|t| {
+                let mut pose = rest_pose();
+                pose[5].x += if t % 2 == 0 { 0.01 } else { -0.01 };
+                pose
+            })
+            .collect();
+        let smoothed = vec![rest_pose(); 50];
+        let mut sums = GtFreeSums::default();
+        sums.add_clip(&smoothed, &raw);
+        let m = sums.means();
+        assert_eq!(m.mean_accel, 0.0);
+        assert_eq!(m.bone_std, 0.0);
+        // One joint of 24 deviates by 1 cm in every frame: mean 1/24 cm, p95 0 (fewer than 5 % deviate).
+        assert!((m.raw_deviation - 0.01 / 24.0).abs() < 1e-12);
+        assert_eq!(m.raw_deviation_p95, 0.0);
+        let mut raw_itself = GtFreeSums::default();
+        raw_itself.add_clip(&raw, &raw);
+        assert!(raw_itself.means().mean_accel > 0.0 && raw_itself.means().raw_deviation == 0.0);
     }
 }

@@ -9,6 +9,9 @@
 //!    average of width w along time with half-sample reflection at the ends (…b a | a b c … x y | y x …), then added.
 //!    Its standard deviation after averaging is σ_t/√w.
 //! 4. Outliers: each (frame, joint) with probability p gets a uniform offset in [−a, a]³.
+//!
+//! The `blazepose` profile is of another kind: the estimator's own noise, fitted to real BlazePose output (camera
+//! ray vs image plane, temporal correlation, outliers, swaps, dropped frames); see [`estimator`].
 
 use nalgebra::Vector3;
 use rand::rngs::StdRng;
@@ -16,6 +19,8 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 
 use crate::skeleton::{JOINT_COUNT, Pose, bones};
+
+pub mod estimator;
 
 /// A named noise profile.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -27,6 +32,8 @@ pub enum Profile {
     Complex,
     /// No corruption.
     None,
+    /// The BlazePose estimator's noise as measured on real video ([`estimator::blazepose`]).
+    Blazepose,
 }
 
 /// The parameters of the four corruptions (metres, frames, probabilities).
@@ -38,6 +45,9 @@ pub struct NoiseParams {
     pub temporal_window_frames: usize,
     pub outlier_probability: f64,
     pub outlier_amplitude_m: f64,
+    /// Apply the fitted estimator model ([`estimator::blazepose`]) after the four corruptions.
+    #[serde(default)]
+    pub estimator_noise: bool,
 }
 
 impl Profile {
@@ -50,6 +60,7 @@ impl Profile {
                 temporal_window_frames: 7,
                 outlier_probability: 0.005,
                 outlier_amplitude_m: 0.25,
+                estimator_noise: false,
             },
             Profile::Complex => NoiseParams {
                 gaussian_sigma_m: 0.03,
@@ -58,6 +69,7 @@ impl Profile {
                 temporal_window_frames: 7,
                 outlier_probability: 0.0025,
                 outlier_amplitude_m: 0.25,
+                estimator_noise: false,
             },
             Profile::None => NoiseParams {
                 gaussian_sigma_m: 0.0,
@@ -66,6 +78,11 @@ impl Profile {
                 temporal_window_frames: 1,
                 outlier_probability: 0.0,
                 outlier_amplitude_m: 0.0,
+                estimator_noise: false,
+            },
+            Profile::Blazepose => NoiseParams {
+                estimator_noise: true,
+                ..Profile::None.params()
             },
         }
     }
@@ -75,7 +92,13 @@ impl Profile {
             Profile::Train => "train",
             Profile::Complex => "complex",
             Profile::None => "none",
+            Profile::Blazepose => "blazepose",
         }
+    }
+
+    /// The clip corrupted by this profile; the same seed gives the same noise.
+    pub fn corrupt(self, frames: &[Pose], seed: u64) -> Vec<Pose> {
+        corrupt(frames, &self.params(), seed)
     }
 }
 
@@ -86,8 +109,12 @@ impl std::str::FromStr for Profile {
             "train" => Ok(Profile::Train),
             "complex" | "mixed" => Ok(Profile::Complex),
             "none" => Ok(Profile::None),
+            "blazepose" => match estimator::blazepose() {
+                Some(_) => Ok(Profile::Blazepose),
+                None => Err("the compiled-in blazepose noise profile does not parse".to_string()),
+            },
             other => Err(format!(
-                "unknown noise profile `{other}` (train, complex, none)"
+                "unknown noise profile `{other}` (train, complex, blazepose, none)"
             )),
         }
     }
@@ -143,6 +170,11 @@ pub fn corrupt(frames: &[Pose], params: &NoiseParams, seed: u64) -> Vec<Pose> {
                 }
             }
         }
+    }
+    if params.estimator_noise
+        && let Some(model) = estimator::blazepose()
+    {
+        noisy = estimator::corrupt(&noisy, model, &mut rng);
     }
     noisy
 }

@@ -48,11 +48,13 @@ def load_split(directory: Path, split: str) -> Split:
 class WindowSampler:
     """Draws random windows (clip-weighted by length) with fresh noise on every call."""
 
-    def __init__(self, split: Split, seed: int, padded_fraction: float = 0.15, bodies=None):
+    def __init__(self, split: Split, seed: int, padded_fraction: float = 0.15, bodies=None,
+                 occlusion_probability: float = 0.0):
         """`bodies`: a `bodies.Bodies` that retargets every window onto a drawn body before noising (None: the
         clips' own bodies)."""
         self.split = split
         self.bodies = bodies
+        self.occlusion_probability = occlusion_probability
         self.rng = np.random.default_rng(seed)
         self.generator = torch.Generator().manual_seed(seed)
         self.padded_fraction = padded_fraction
@@ -84,6 +86,8 @@ class WindowSampler:
             for name in set(profiles):
                 rows = torch.tensor([i for i, p in enumerate(profiles) if p == name])
                 noisy_segment[rows] = corrupt_named(clean_segment[rows], name, self.generator)
+        if profiles is not None and self.occlusion_probability > 0:
+            noisy_segment = occlude(noisy_segment, self.rng, self.occlusion_probability)
         frame = offsets[:, None] + np.arange(WINDOW)[None, :]
         frame_clamped = np.clip(frame, 0, lengths[:, None] - 1)
         in_segment = torch.from_numpy(frame_clamped - offsets[:, None] + NOISE_MARGIN)
@@ -92,6 +96,33 @@ class WindowSampler:
         clean = clean_segment[rows, in_segment]
         valid = torch.from_numpy(frame == frame_clamped)
         return noisy, clean, valid
+
+
+# Limbs an occlusion hits: (shoulder, elbow, wrist, hand) and (hip, knee, ankle, foot) of either side.
+OCCLUDED_LIMBS = [[16, 18, 20, 22], [17, 19, 21, 23], [1, 4, 7, 10], [2, 5, 8, 11]]
+
+
+def occlude(noisy: torch.Tensor, rng: np.random.Generator, probability: float) -> torch.Tensor:
+    """With `probability` per window, one limb is hidden for 5-40 frames: what an estimator guesses for a joint it
+    cannot see jumps about (white noise of 4-8 cm plus a drifting offset of up to ~15 cm), growing from the limb's
+    root to its end. The covariance head must learn that such frames are bad: it is what slows and holds the arm."""
+    out = noisy.clone()
+    frames = noisy.shape[1]
+    for b in np.nonzero(rng.random(len(noisy)) < probability)[0]:
+        limb = OCCLUDED_LIMBS[rng.integers(len(OCCLUDED_LIMBS))]
+        length = int(rng.integers(5, 41))
+        start = int(rng.integers(-length + 1, frames))
+        span = slice(max(start, 0), min(start + length, frames))
+        count = span.stop - span.start
+        if count <= 0:
+            continue
+        sigma = rng.uniform(0.04, 0.08)
+        drift = np.cumsum(rng.normal(0.0, 0.03, (count, 1, 3)), axis=0).clip(-0.15, 0.15)
+        for depth, joint in enumerate(limb):
+            weight = (depth + 1) / len(limb)
+            offset = weight * (drift[:, 0] + rng.normal(0.0, sigma, (count, 3)))
+            out[b, span, joint] += torch.from_numpy(offset).float()
+    return out
 
 
 def fixed_windows(split: Split, stride: int, limit: int, profile: str, seed: int, bodies=None):

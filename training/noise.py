@@ -95,14 +95,20 @@ def _ar1(shape, sigma: torch.Tensor, rho: torch.Tensor, generator) -> torch.Tens
     return out
 
 
-def corrupt_estimator(clean: torch.Tensor, model: dict, generator: torch.Generator | None = None) -> torch.Tensor:
-    """clean [B, S, 24, 3] -> noisy, by the fitted estimator model `model` (the JSON's "model" object)."""
+def corrupt_estimator(clean: torch.Tensor, model: dict, generator: torch.Generator | None = None,
+                      axes: tuple | None = None) -> torch.Tensor:
+    """clean [B, S, 24, 3] -> noisy, by the fitted estimator model `model` (the JSON's "model" object). `axes`:
+    (across, up, ray) unit vectors [B, 3] instead of a random horizontal camera (the fit checks itself in the camera
+    frame this way)."""
     g = generator
     batch, frames = clean.shape[:2]
     azimuth = 2 * math.pi * torch.rand(batch, generator=g)
-    ray = torch.stack([torch.cos(azimuth), torch.sin(azimuth), torch.zeros(batch)], -1)  # [B, 3]
-    across = torch.stack([-torch.sin(azimuth), torch.cos(azimuth), torch.zeros(batch)], -1)
-    up = torch.tensor([0.0, 0.0, 1.0]).expand(batch, 3)
+    if axes is None:
+        ray = torch.stack([torch.cos(azimuth), torch.sin(azimuth), torch.zeros(batch)], -1)  # [B, 3]
+        across = torch.stack([-torch.sin(azimuth), torch.cos(azimuth), torch.zeros(batch)], -1)
+        up = torch.tensor([0.0, 0.0, 1.0]).expand(batch, 3)
+    else:
+        across, up, ray = axes
     joints = model["joints"]
     tensor = lambda key: torch.tensor([j[key] for j in joints], dtype=torch.float32)
     common = model["common"]

@@ -151,6 +151,8 @@ def main():
                              "the others until then")
     parser.add_argument("--blazepose-profile", type=Path,
                         default=Path(__file__).resolve().parent.parent / "assets/models/noise_blazepose.json")
+    parser.add_argument("--occlusion", type=float, default=0.08,
+                        help="fraction of noisy windows in which one limb is hidden for a while (data.occlude)")
     parser.add_argument("--own-bodies", action="store_true",
                         help="train on the clips' own skeletons only (no retargeting onto drawn bodies)")
     parser.add_argument("--blazepose-layout", type=float, default=0.3,
@@ -188,7 +190,7 @@ def main():
     bodies = None if args.own_bodies else Bodies(train.meta, blazepose_probability=args.blazepose_layout)
     if bodies is not None:
         log(f"bodies: {json.dumps(bodies.describe())}")
-    sampler = WindowSampler(train, args.seed, bodies=bodies)
+    sampler = WindowSampler(train, args.seed, bodies=bodies, occlusion_probability=args.occlusion)
     val_noisy, val_clean = fixed_windows(validation, stride=7, limit=args.val_windows, profile="complex", seed=12345)
 
     if bodies is not None:

@@ -11,8 +11,8 @@ training/setup.sh
 cargo build --bin esfp
 data="training/out/data"
 mkdir -p "$data"
-[[ -f "$data/train.npy" ]] || target/debug/esfp dataset export --split train --out "$data" --mirror
-[[ -f "$data/validation.npy" ]] || target/debug/esfp dataset export --split validation --out "$data"
+[[ -f "$data/train.npy" ]] || "${CARGO_TARGET_DIR:-target}"/debug/esfp dataset export --split train --out "$data" --mirror
+[[ -f "$data/validation.npy" ]] || "${CARGO_TARGET_DIR:-target}"/debug/esfp dataset export --split validation --out "$data"
 commit="$(git rev-parse HEAD)"
 training/.venv/bin/python training/train.py --data "$data" --out training/out/run --minutes "$minutes" "$@"
 mkdir -p assets/models

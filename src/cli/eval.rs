@@ -22,7 +22,14 @@ pub struct EvalArgs {
     /// BVH files or folders to evaluate instead of a split (any known rig).
     #[arg(long, num_args = 1..)]
     clips: Vec<PathBuf>,
-    /// Noise profile: train, complex or none.
+    /// Joint files of real video (`esfp estimate --out`) to evaluate instead, without ground truth: per method the
+    /// bone-length std, mean acceleration and jerk, and the deviation from the raw estimate, pooled and per file.
+    #[arg(long, num_args = 1.., conflicts_with_all = ["clips", "tune"])]
+    joints: Vec<PathBuf>,
+    /// Threads that evaluate clips in parallel (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Noise profile: train, complex, blazepose or none.
     #[arg(long, default_value = "complex")]
     profile: Profile,
     /// Comma-separated methods; `clean` is the ground truth, `noisy` the corrupted input.
@@ -89,6 +96,8 @@ struct Report {
     clips: usize,
     profile: &'static str,
     seed: u64,
+    /// Threads that evaluated clips in parallel.
+    threads: usize,
     methods: Vec<MethodReport>,
 }
 
@@ -110,7 +119,7 @@ pub struct CovarianceReport {
     pub frames: usize,
 }
 
-#[derive(Default)]
+#[derive(Default, Clone)]
 pub struct CovarianceSums {
     inside: f64,
     nll: f64,
@@ -142,6 +151,14 @@ impl CovarianceSums {
         }
     }
 
+    pub fn merge(&mut self, other: &CovarianceSums) {
+        self.inside += other.inside;
+        self.nll += other.nll;
+        self.joints += other.joints;
+        self.frames += other.frames;
+        self.shells.merge(&other.shells);
+    }
+
     pub fn report(&self) -> Option<CovarianceReport> {
         let [coverage_1sigma, coverage_2sigma, coverage_3sigma] =
             self.shells.fractions().unwrap_or([f64::NAN; 3]);
@@ -156,32 +173,127 @@ impl CovarianceSums {
     }
 }
 
-struct MethodState {
-    name: String,
-    smoother: Box<dyn smooth::Smoother>,
-    feeds_truth: bool,
+/// One method's sums over some clips.
+#[derive(Default, Clone)]
+struct MethodSums {
     sums: MetricSums,
     covariance: CovarianceSums,
     seconds: f64,
     frames: usize,
 }
 
+impl MethodSums {
+    fn merge(&mut self, other: &MethodSums) {
+        self.sums.merge(&other.sums);
+        self.covariance.merge(&other.covariance);
+        self.seconds += other.seconds;
+        self.frames += other.frames;
+    }
+}
+
+/// Named smoothers, built afresh for every thread.
+type Methods = Vec<(String, Box<dyn smooth::Smoother>)>;
+
+/// Threads for `--threads`, or one per core.
+pub fn thread_count(requested: Option<usize>) -> usize {
+    requested
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1)
+}
+
+/// Runs `work` on every item on up to `threads` threads, each with its own smoothers from `build`, and returns the
+/// results in item order, so that pooled sums do not depend on scheduling (the report is the same for any thread
+/// count but for the timings).
+fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    build: &(dyn Fn() -> Result<Methods> + Sync),
+    work: &(dyn Fn(usize, &T, &mut Methods) -> Result<R> + Sync),
+    bar: &indicatif::ProgressBar,
+) -> Result<Vec<R>> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let threads = threads.clamp(1, items.len().max(1));
+    let chunks: Vec<Result<Vec<(usize, R)>>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| -> Result<Vec<(usize, R)>> {
+                    let mut methods = build()?;
+                    let mut done = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        if k >= items.len() || failed.load(Ordering::Relaxed) {
+                            return Ok(done);
+                        }
+                        match work(k, &items[k], &mut methods) {
+                            Ok(result) => done.push((k, result)),
+                            Err(e) => {
+                                failed.store(true, Ordering::Relaxed);
+                                return Err(e);
+                            }
+                        }
+                        bar.inc(1);
+                    }
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("an evaluation thread panicked")))
+            })
+            .collect()
+    });
+    let mut all = Vec::with_capacity(items.len());
+    for chunk in chunks {
+        all.extend(chunk?);
+    }
+    all.sort_by_key(|(k, _)| *k);
+    Ok(all.into_iter().map(|(_, r)| r).collect())
+}
+
+/// Builds the smoothers named in `methods` with [`smooth::by_name`].
+fn build_named(methods: &[String], seed: u64) -> Result<Methods> {
+    methods
+        .iter()
+        .map(|name| {
+            let name = name.trim().to_string();
+            let smoother = smooth::by_name(&name, seed)?;
+            Ok((name, smoother))
+        })
+        .collect()
+}
+
 pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(method) = &args.tune {
         return tune(args, method);
+    }
+    if !args.joints.is_empty() {
+        return run_joints(args);
     }
     let clips = load_clips(&args.clips, args.split, args.max_frames)?;
     let frames: usize = clips.iter().map(|c| c.frames.len()).sum();
     if frames == 0 {
         bail!("no frames to evaluate");
     }
-    let reports = evaluate(&clips, &args.methods, args.profile, args.seed, true)?;
+    let threads = thread_count(args.threads);
+    let reports = evaluate(
+        &clips,
+        &args.methods,
+        args.profile,
+        args.seed,
+        true,
+        threads,
+    )?;
     let report = Report {
         fps: TARGET_FPS,
         frames,
         clips: clips.len(),
         profile: args.profile.name(),
         seed: args.seed,
+        threads,
         methods: reports,
     };
     let json = serde_json::to_string_pretty(&report)?;
@@ -228,12 +340,49 @@ pub fn run(args: &EvalArgs) -> Result<()> {
 }
 
 fn tune(args: &EvalArgs, method: &str) -> Result<()> {
-    use esfp::smooth::{kalman, one_euro};
     let clips: Vec<Clip> = load_clips(&args.clips, args.split, args.max_frames)?
         .into_iter()
         .step_by(4)
         .collect();
-    let mut grid: Vec<(String, Box<dyn smooth::Smoother>)> = Vec::new();
+    if method != "one-euro" && method != "kalman" {
+        bail!("--tune takes one-euro or kalman, not `{method}`");
+    }
+    let build = || -> Result<Methods> { Ok(tuning_grid(method)) };
+    let frames: usize = clips.iter().map(|c| c.frames.len()).sum();
+    let threads = thread_count(args.threads);
+    let mut reports = evaluate_smoothers(&clips, &build, args.profile, args.seed, true, threads)?;
+    reports.sort_by(|a, b| a.mpjpe_mm.total_cmp(&b.mpjpe_mm));
+    println!(
+        "{method} grid on {} clips, {frames} frames, profile {}, {threads} threads:",
+        clips.len(),
+        args.profile.name()
+    );
+    println!("setting | MPJPE | PA-MPJPE | accel err | MeanAccel | BoneStd");
+    for r in &reports {
+        println!(
+            "{} | {:.2} | {:.2} | {:.2} | {:.4} | {:.2}",
+            r.name, r.mpjpe_mm, r.pa_mpjpe_mm, r.accel_error_mm, r.mean_accel, r.bone_std_mm
+        );
+    }
+    // MPJPE is flat near its optimum, so among the settings within 1 mm of the best take the smoothest one.
+    let best = reports.first().map_or(f64::NAN, |r| r.mpjpe_mm);
+    let chosen = reports
+        .iter()
+        .filter(|r| r.mpjpe_mm <= best + 1.0)
+        .min_by(|a, b| a.accel_error_mm.total_cmp(&b.accel_error_mm));
+    if let Some(r) = chosen {
+        println!(
+            "chosen (lowest accel error within 1 mm of the best MPJPE): {} (MPJPE {:.2} mm, accel error {:.2} mm/frame²)",
+            r.name, r.mpjpe_mm, r.accel_error_mm
+        );
+    }
+    Ok(())
+}
+
+/// The tuning grid of `method` (one-euro or kalman; anything else gives an empty grid).
+fn tuning_grid(method: &str) -> Methods {
+    use esfp::smooth::{kalman, one_euro};
+    let mut grid: Methods = Vec::new();
     match method {
         "one-euro" => {
             for &min_cutoff_hz in one_euro::TUNING_MIN_CUTOFFS_HZ {
@@ -269,36 +418,9 @@ fn tune(args: &EvalArgs, method: &str) -> Result<()> {
                 }
             }
         }
-        other => bail!("--tune takes one-euro or kalman, not `{other}`"),
+        _ => {}
     }
-    let frames: usize = clips.iter().map(|c| c.frames.len()).sum();
-    let mut reports = evaluate_smoothers(&clips, grid, args.profile, args.seed, true)?;
-    reports.sort_by(|a, b| a.mpjpe_mm.total_cmp(&b.mpjpe_mm));
-    println!(
-        "{method} grid on {} clips, {frames} frames, profile {}:",
-        clips.len(),
-        args.profile.name()
-    );
-    println!("setting | MPJPE | PA-MPJPE | accel err | MeanAccel | BoneStd");
-    for r in &reports {
-        println!(
-            "{} | {:.2} | {:.2} | {:.2} | {:.4} | {:.2}",
-            r.name, r.mpjpe_mm, r.pa_mpjpe_mm, r.accel_error_mm, r.mean_accel, r.bone_std_mm
-        );
-    }
-    // MPJPE is flat near its optimum, so among the settings within 1 mm of the best take the smoothest one.
-    let best = reports.first().map_or(f64::NAN, |r| r.mpjpe_mm);
-    let chosen = reports
-        .iter()
-        .filter(|r| r.mpjpe_mm <= best + 1.0)
-        .min_by(|a, b| a.accel_error_mm.total_cmp(&b.accel_error_mm));
-    if let Some(r) = chosen {
-        println!(
-            "chosen (lowest accel error within 1 mm of the best MPJPE): {} (MPJPE {:.2} mm, accel error {:.2} mm/frame²)",
-            r.name, r.mpjpe_mm, r.accel_error_mm
-        );
-    }
-    Ok(())
+    grid
 }
 
 /// The clips of `paths` (files or folders) or else of `split`, cut to `max_frames` frames in total.
@@ -352,98 +474,90 @@ fn clip_seed(seed: u64, clip: usize) -> u64 {
 }
 
 /// Runs the methods named in `methods` (looked up with [`smooth::by_name`]) on every clip with one noise draw
-/// per clip and pools the metrics frame-weighted.
+/// per clip and pools the metrics frame-weighted; clips run on `threads` threads, each with its own smoothers.
 pub fn evaluate(
     clips: &[Clip],
     methods: &[String],
     profile: Profile,
     seed: u64,
     show_progress: bool,
+    threads: usize,
 ) -> Result<Vec<MethodReport>> {
-    let mut named = Vec::new();
-    for name in methods {
-        let name = name.trim().to_string();
-        let smoother = smooth::by_name(&name, seed)?;
-        named.push((name, smoother));
-    }
-    evaluate_smoothers(clips, named, profile, seed, show_progress)
+    let build = || build_named(methods, seed);
+    evaluate_smoothers(clips, &build, profile, seed, show_progress, threads)
 }
 
-/// [`evaluate`] for smoothers built by the caller (e.g. a tuning grid). The name `clean` feeds the ground truth.
+/// [`evaluate`] for smoothers built by the caller (e.g. a tuning grid): `build` is called once per thread. The name
+/// `clean` feeds the ground truth.
 pub fn evaluate_smoothers(
     clips: &[Clip],
-    methods: Vec<(String, Box<dyn smooth::Smoother>)>,
+    build: &(dyn Fn() -> Result<Methods> + Sync),
     profile: Profile,
     seed: u64,
     show_progress: bool,
+    threads: usize,
 ) -> Result<Vec<MethodReport>> {
-    let mut states: Vec<MethodState> = methods
-        .into_iter()
-        .map(|(name, smoother)| MethodState {
-            feeds_truth: name == "clean",
-            name,
-            smoother,
-            sums: MetricSums::default(),
-            covariance: CovarianceSums::default(),
-            seconds: 0.0,
-            frames: 0,
-        })
-        .collect();
-    let params = profile.params();
+    let described = build()?;
     let bar = if show_progress {
         progress(clips.len(), "evaluating")
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let mut outputs = Vec::new();
-    for (k, clip) in clips.iter().enumerate() {
-        let noisy = noise::corrupt(&clip.frames, &params, clip_seed(seed, k));
-        for state in &mut states {
-            let input = if state.feeds_truth {
-                &clip.frames
-            } else {
-                &noisy
-            };
+    let work = |k: usize, clip: &Clip, methods: &mut Methods| -> Result<Vec<MethodSums>> {
+        let noisy = profile.corrupt(&clip.frames, clip_seed(seed, k));
+        let mut per_method = Vec::with_capacity(methods.len());
+        let mut outputs = Vec::new();
+        for (name, smoother) in methods.iter_mut() {
+            let input = if name == "clean" { &clip.frames } else { &noisy };
+            let mut sums = MethodSums::default();
             outputs.clear();
             let started = Instant::now();
-            state.smoother.reset();
+            smoother.reset();
             for pose in input {
-                state.smoother.push(pose, &mut outputs);
+                smoother.push(pose, &mut outputs);
             }
-            state.smoother.flush(&mut outputs);
-            state.seconds += started.elapsed().as_secs_f64();
-            state.frames += input.len();
+            smoother.flush(&mut outputs);
+            sums.seconds = started.elapsed().as_secs_f64();
+            sums.frames = input.len();
             if outputs.len() != input.len()
                 || outputs.iter().enumerate().any(|(i, f)| f.index != i as u64)
             {
                 bail!(
-                    "method `{}` returned {} frames for the {} of clip {}, or out of order",
-                    state.name,
+                    "method `{name}` returned {} frames for the {} of clip {}, or out of order",
                     outputs.len(),
                     input.len(),
                     clip.name
                 );
             }
             let predicted: Vec<Pose> = outputs.iter().map(|f| f.pose).collect();
-            state.sums.add_clip(&predicted, &clip.frames);
+            sums.sums.add_clip(&predicted, &clip.frames);
             for (frame, truth) in outputs.iter().zip(&clip.frames) {
-                state.covariance.add(frame, truth);
+                sums.covariance.add(frame, truth);
             }
+            per_method.push(sums);
         }
-        bar.inc(1);
-    }
+        Ok(per_method)
+    };
+    let per_clip = parallel_map(clips, threads, build, &work, &bar)?;
     bar.finish_and_clear();
-    Ok(states
+    let mut totals = vec![MethodSums::default(); described.len()];
+    for clip in &per_clip {
+        for (total, sums) in totals.iter_mut().zip(clip) {
+            total.merge(sums);
+        }
+    }
+    Ok(described
         .iter()
-        .map(|state| {
-            let m: Metrics = state.sums.means();
-            let lookahead = state.smoother.lookahead_frames();
+        .zip(&totals)
+        .map(|((name, smoother), total)| {
+            let m: Metrics = total.sums.means();
+            let lookahead = smoother.lookahead_frames();
             MethodReport {
-                name: state.name.clone(),
-                setting: if state.feeds_truth {
+                name: name.clone(),
+                setting: if name == "clean" {
                     "ground truth".into()
                 } else {
-                    state.smoother.name()
+                    smoother.name()
                 },
                 lookahead_frames: (lookahead != WHOLE_STREAM).then_some(lookahead),
                 mpjpe_mm: m.mpjpe * 1e3,
@@ -454,11 +568,190 @@ pub fn evaluate_smoothers(
                 accel_error_mm: m.accel_error * 1e3,
                 bone_mae_mm: m.bone_mae * 1e3,
                 bone_std_mm: m.bone_std * 1e3,
-                ms_per_frame: state.seconds * 1e3 / state.frames.max(1) as f64,
-                covariance: state.covariance.report(),
+                ms_per_frame: total.seconds * 1e3 / total.frames.max(1) as f64,
+                covariance: total.covariance.report(),
             }
         })
         .collect())
+}
+
+/// One method's row of a ground-truth-free report.
+#[derive(Serialize, Clone)]
+pub struct GtFreeMethodReport {
+    pub name: String,
+    pub setting: String,
+    pub lookahead_frames: Option<usize>,
+    /// Per bone, the standard deviation of its length over time, averaged over bones.
+    pub bone_std_mm: f64,
+    /// m/frame² at the file's rate.
+    pub mean_accel: f64,
+    /// m/frame³ at the file's rate.
+    pub mean_jerk: f64,
+    /// Mean distance from the raw estimate.
+    pub raw_deviation_mm: f64,
+    pub raw_deviation_p95_mm: f64,
+    pub ms_per_frame: f64,
+}
+
+#[derive(Serialize)]
+struct GtFreeFileReport {
+    file: String,
+    fps: f64,
+    frames: usize,
+    /// Frames with a pose, and the stretches of consecutive poses they form (each smoothed from a fresh state).
+    frames_with_pose: usize,
+    stretches: usize,
+    methods: Vec<GtFreeMethodReport>,
+}
+
+#[derive(Serialize)]
+struct GtFreeReport {
+    /// "joints": real video without ground truth; accelerations per frame at each file's own rate.
+    mode: &'static str,
+    files: usize,
+    frames_with_pose: usize,
+    threads: usize,
+    /// Pooled over every file, frame-weighted.
+    methods: Vec<GtFreeMethodReport>,
+    per_file: Vec<GtFreeFileReport>,
+}
+
+/// `esfp eval --joints`: every method on the raw estimates of real videos, at their own frame rate and in the
+/// human frame, each stretch of consecutive poses from a fresh state (as `esfp run` smooths them).
+fn run_joints(args: &EvalArgs) -> Result<()> {
+    use esfp::metrics::{GtFreeMetrics, GtFreeSums};
+    struct Stretch {
+        file: usize,
+        frames: Vec<Pose>,
+    }
+    let mut stretches = Vec::new();
+    let mut files = Vec::new();
+    for (f, path) in args.joints.iter().enumerate() {
+        let motion = esfp::pipeline::Motion::from_joints_file(path)
+            .with_context(|| format!("cannot read the joint file {}", path.display()))?;
+        let mut current = Vec::new();
+        let mut with_pose = 0;
+        let mut count = 0;
+        for frame in motion.frames.iter().chain(std::iter::once(&None)) {
+            match frame {
+                Some(frame) => {
+                    current.push(frame.joints_in_human);
+                    with_pose += 1;
+                }
+                None if !current.is_empty() => {
+                    stretches.push(Stretch {
+                        file: f,
+                        frames: std::mem::take(&mut current),
+                    });
+                    count += 1;
+                }
+                None => {}
+            }
+        }
+        if with_pose == 0 {
+            bail!("{}: no frame holds a pose", path.display());
+        }
+        files.push((path.clone(), motion.fps, motion.frames.len(), with_pose, count));
+    }
+    let threads = thread_count(args.threads);
+    let build = || build_named(&args.methods, args.seed);
+    let described = build()?;
+    let bar = progress(stretches.len(), "evaluating");
+    let work = |_: usize, stretch: &Stretch, methods: &mut Methods| -> Result<Vec<(GtFreeSums, f64)>> {
+        let mut per_method = Vec::with_capacity(methods.len());
+        for (_, smoother) in methods.iter_mut() {
+            let started = Instant::now();
+            let out = smooth::smooth_clip(smoother.as_mut(), &stretch.frames);
+            let seconds = started.elapsed().as_secs_f64();
+            let predicted: Vec<Pose> = out.iter().map(|f| f.pose).collect();
+            let mut sums = GtFreeSums::default();
+            sums.add_clip(&predicted, &stretch.frames);
+            per_method.push((sums, seconds));
+        }
+        Ok(per_method)
+    };
+    let results = parallel_map(&stretches, threads, &build, &work, &bar)?;
+    bar.finish_and_clear();
+    let rows = |pick: &dyn Fn(usize) -> bool| -> Vec<GtFreeMethodReport> {
+        described
+            .iter()
+            .enumerate()
+            .map(|(m, (name, smoother))| {
+                let mut sums = GtFreeSums::default();
+                let (mut seconds, mut frames) = (0.0, 0usize);
+                for (stretch, result) in stretches.iter().zip(&results) {
+                    if pick(stretch.file) {
+                        sums.merge(&result[m].0);
+                        seconds += result[m].1;
+                        frames += stretch.frames.len();
+                    }
+                }
+                let g: GtFreeMetrics = sums.means();
+                let lookahead = smoother.lookahead_frames();
+                GtFreeMethodReport {
+                    name: name.clone(),
+                    setting: smoother.name(),
+                    lookahead_frames: (lookahead != WHOLE_STREAM).then_some(lookahead),
+                    bone_std_mm: g.bone_std * 1e3,
+                    mean_accel: g.mean_accel,
+                    mean_jerk: g.mean_jerk,
+                    raw_deviation_mm: g.raw_deviation * 1e3,
+                    raw_deviation_p95_mm: g.raw_deviation_p95 * 1e3,
+                    ms_per_frame: seconds * 1e3 / frames.max(1) as f64,
+                }
+            })
+            .collect()
+    };
+    let per_file: Vec<GtFreeFileReport> = files
+        .iter()
+        .enumerate()
+        .map(|(f, (path, fps, frames, with_pose, count))| GtFreeFileReport {
+            file: path.display().to_string(),
+            fps: *fps,
+            frames: *frames,
+            frames_with_pose: *with_pose,
+            stretches: *count,
+            methods: rows(&|file| file == f),
+        })
+        .collect();
+    let report = GtFreeReport {
+        mode: "joints",
+        files: files.len(),
+        frames_with_pose: files.iter().map(|f| f.3).sum(),
+        threads,
+        methods: rows(&|_| true),
+        per_file,
+    };
+    std::fs::write(&args.json, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("cannot write {}", args.json.display()))?;
+    let mut table = format!(
+        "Real video without ground truth: {} files, {} frames with a pose, {threads} threads. MeanAccel m/frame², \
+         MeanJerk m/frame³ at each file's rate.\n\n| file | method | BoneStd (mm) | MeanAccel | MeanJerk | \
+         raw dev (mm) | raw dev p95 (mm) |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+        report.files, report.frames_with_pose
+    );
+    let all = ("all".to_string(), &report.methods);
+    for (file, methods) in report
+        .per_file
+        .iter()
+        .map(|f| (f.file.clone(), &f.methods))
+        .chain(std::iter::once(all))
+    {
+        let short = std::path::Path::new(&file)
+            .file_name()
+            .map_or(file.clone(), |n| n.to_string_lossy().into_owned());
+        for m in methods {
+            table.push_str(&format!(
+                "| {short} | {} | {:.2} | {:.5} | {:.5} | {:.2} | {:.2} |\n",
+                m.name, m.bone_std_mm, m.mean_accel, m.mean_jerk, m.raw_deviation_mm, m.raw_deviation_p95_mm
+            ));
+        }
+    }
+    print!("{table}");
+    if let Some(path) = &args.markdown {
+        std::fs::write(path, &table).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn markdown(report: &Report) -> String {
