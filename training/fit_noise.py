@@ -121,6 +121,14 @@ def statistics(raw: np.ndarray, ref: np.ndarray, fps: float) -> dict:
                  for j in range(24)]
     common = {"plane_sigma_m": robust_sd(shared[:, 0, :2]), "ray_sigma_m": robust_sd(shared[:, 0, 2]),
               "plane_rho": to30(lag1(shared[:, 0, :2])), "ray_rho": to30(lag1(shared[:, 0, 2]))}
+    # How joints move together: the correlation between joints of the own residual (image-plane axes pooled),
+    # whose Cholesky factor mixes independent per-joint processes into correlated ones. Limbs and interpolated
+    # joints err together, which is why raw bone lengths vary far less than independent joint noise would make them.
+    correlation = {}
+    for kind, axes in (("plane", [0, 1]), ("ray", [2])):
+        rows = np.concatenate([clean_own[:, :, a] for a in axes])  # [frames * axes, 24]
+        rows = rows[np.isfinite(rows).all(axis=1)]
+        correlation[kind] = np.corrcoef(rows.T) if len(rows) > 2 else np.eye(24)
     valid = np.isfinite(raw[:, 0, 0])
     swaps = []
     for left, right in SWAP_CHAINS:
@@ -130,7 +138,7 @@ def statistics(raw: np.ndarray, ref: np.ndarray, fps: float) -> dict:
         swaps.append(valid & (crossed + 0.05 < straight))
     swapped = np.stack(swaps)
     bones = np.linalg.norm(raw[:, 1:] - raw[:, PARENTS[1:]], axis=-1)
-    return {"per_joint": per_joint, "common": common,
+    return {"per_joint": per_joint, "common": common, "correlation": correlation,
             "outlier_rate": float(outlier[valid].mean()),
             "outlier_sigma_m": robust_sd(own[outlier]) if outlier.any() else 0.0,
             "swap_rate": float(swapped[:, valid].mean()), "swap_mean_frames": mean_run(swapped),
@@ -171,9 +179,24 @@ def spectrum(own: np.ndarray, fps: float, segment: int = 32):
             "ray": power[..., 2].mean(1).tolist()}
 
 
+def mixing(correlation: np.ndarray) -> list:
+    """Symmetric square root of a correlation matrix (nearest positive definite: eigenvalues floored at 1e-3, unit
+    diagonal restored): symmetric, so a heavy-tail innovation of one joint spreads to the joints it correlates with
+    and not along the joint numbering as a Cholesky factor would."""
+    values, vectors = np.linalg.eigh((correlation + correlation.T) / 2)
+    c = (vectors * np.maximum(values, 1e-3)) @ vectors.T
+    d = np.sqrt(np.diag(c))
+    c = c / d[:, None] / d[None, :]
+    values, vectors = np.linalg.eigh(c)
+    return ((vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T).tolist()
+
+
 def model_from(stats: dict) -> dict:
     return {"joints": [dict(j) for j in stats["per_joint"]], "common": dict(stats["common"]),
-            "outlier_probability": stats["outlier_rate"], "outlier_sigma_m": stats["outlier_sigma_m"],
+            "plane_mixing": mixing(stats["correlation"]["plane"]),
+            "ray_mixing": mixing(stats["correlation"]["ray"]),
+            "outlier_probability": stats["outlier_rate"],
+            "outlier_scale": stats["outlier_sigma_m"] / max(0.001 * stats["ray_sd_mm"], 1e-6),
             "swap_probability": stats["swap_rate"], "swap_mean_frames": max(stats["swap_mean_frames"], 1.0),
             "drop_probability": stats["drop_rate"], "drop_mean_frames": max(stats["drop_mean_frames"], 1.0)}
 
@@ -199,6 +222,8 @@ def pooled(per_clip: list[dict], weights: list[float]) -> dict:
                 "plane_sd_mm", "ray_sd_mm", "plane_lag1", "ray_lag1"):
         out[key] = mean([s[key] for s in per_clip])
     out["outlier_sigma_m"] = rms([s["outlier_sigma_m"] for s in per_clip])
+    out["correlation"] = {kind: sum(wk * s["correlation"][kind] for wk, s in zip(w, per_clip))
+                          for kind in ("plane", "ray")}
     return out
 
 
@@ -267,11 +292,18 @@ def main():
             m, s, entry = measured["common"], simulated["common"], model["common"]
             entry[f"{kind}_sigma_m"] *= m[f"{kind}_sigma_m"] / max(s[f"{kind}_sigma_m"], 1e-6)
             entry[f"{kind}_rho"] = float(np.clip(entry[f"{kind}_rho"] + m[f"{kind}_rho"] - s[f"{kind}_rho"], 0.0, 0.99))
-        for key, stat in (("outlier_probability", "outlier_rate"), ("swap_probability", "swap_rate")):
-            model[key] = float(np.clip(model[key] * measured[stat] / max(simulated[stat], 1e-6), 0.0, 0.2)) \
+        # The heavy tail is taken as measured (rate and size relative to the inliers): corrected by the loop it
+        # trades rate against size without converging, since outliers also widen the robust sd they are judged by.
+        for key, stat in (("swap_probability", "swap_rate"),):
+            model[key] = float(np.clip(model[key] * measured[stat] / max(simulated[stat], 1e-6), 0.0,
+                                       30.0 if key == "outlier_scale" else 0.2)) \
                 if simulated[stat] > 0 else model[key]
-    keys = ("plane_sd_mm", "ray_sd_mm", "plane_lag1", "ray_lag1", "bone_std_mm", "outlier_rate", "swap_rate",
-            "drop_rate")
+    for stats in (measured, simulated):
+        for kind in ("plane", "ray"):
+            stats[f"{kind}_neighbour_correlation"] = float(np.mean(
+                [stats["correlation"][kind][j, PARENTS[j]] for j in range(1, 24)]))
+    keys = ("plane_sd_mm", "ray_sd_mm", "plane_lag1", "ray_lag1", "plane_neighbour_correlation",
+            "ray_neighbour_correlation", "bone_std_mm", "outlier_rate", "swap_rate", "drop_rate")
     comparison = {k: {"measured": measured[k], "simulated": simulated[k]} for k in keys}
     profile = {
         "name": "blazepose",

@@ -77,7 +77,9 @@ def corrupt(clean: torch.Tensor, profile: Profile, generator: torch.Generator | 
 # assets/models/noise_blazepose.json, implemented in Rust by `esfp::noise::estimator` (same definitions):
 # per sequence a horizontal camera ray at a uniform random azimuth; per axis class (image plane: the horizontal
 # axis across the ray and the vertical; depth: along the ray) an AR(1) process per joint and one shared by all
-# joints (the whole body moving in depth); then outliers (3-D Gaussian offsets), left/right swaps of a limb and
+# joints (the whole body moving in depth), the per-joint processes mixed by a fitted Cholesky factor of their
+# correlation between joints (with heavy tails: with probability p an innovation of `outlier_scale` sd, mixed
+# like the rest so that correlated joints jump together); then left/right swaps of a limb and
 # dropped frames (the previous noisy frame repeated).
 
 SWAP_CHAINS = [([16, 18, 20, 22], [17, 19, 21, 23]), ([1, 4, 7, 10], [2, 5, 8, 11])]  # arm, leg
@@ -114,14 +116,18 @@ def corrupt_estimator(clean: torch.Tensor, model: dict, generator: torch.Generat
     common = model["common"]
     offsets = torch.zeros_like(clean)
     for axis, kind in ((across, "plane"), (up, "plane"), (ray, "ray")):
-        per_joint = _ar1((batch, frames, 24), tensor(f"{kind}_sigma_m"), tensor(f"{kind}_rho"), g)
+        # Unit-variance AR(1) per joint, mixed across joints by the fitted Cholesky factor, then scaled.
+        unit = _ar1((batch, frames, 24), torch.ones(24), tensor(f"{kind}_rho"), g)
+        if model["outlier_probability"] > 0:
+            # Outliers are heavy tails of the same processes: mixed like them, so correlated joints jump together.
+            hit = torch.rand(unit.shape, generator=g) < model["outlier_probability"]
+            unit = unit + hit * model["outlier_scale"] * torch.randn(unit.shape, generator=g)
+        mix = torch.tensor(model[f"{kind}_mixing"], dtype=torch.float32)
+        per_joint = (unit @ mix.T) * tensor(f"{kind}_sigma_m")
         shared = _ar1((batch, frames, 1), torch.tensor(common[f"{kind}_sigma_m"]),
                       torch.tensor(common[f"{kind}_rho"]), g)
         offsets = offsets + (per_joint + shared)[..., None] * axis[:, None, None, :]
     x = clean + offsets
-    if model["outlier_probability"] > 0:
-        hit = torch.rand(x.shape[:3] + (1,), generator=g) < model["outlier_probability"]
-        x = x + hit * model["outlier_sigma_m"] * torch.randn(x.shape, generator=g)
     if model["swap_probability"] > 0:
         length = max(int(round(model["swap_mean_frames"])), 1)
         for left, right in SWAP_CHAINS:

@@ -22,6 +22,10 @@ pub struct EvalArgs {
     /// BVH files or folders to evaluate instead of a split (any known rig).
     #[arg(long, num_args = 1..)]
     clips: Vec<PathBuf>,
+    /// Evaluate the built-in demo motion (`esfp demo`'s clip, on the SMPL rest skeleton) instead of a split; with
+    /// --clips, in addition to them.
+    #[arg(long)]
+    demo: bool,
     /// Joint files of real video (`esfp estimate --out`) to evaluate instead, without ground truth: per method the
     /// bone-length std, mean acceleration and jerk, and the deviation from the raw estimate, pooled and per file.
     #[arg(long, num_args = 1.., conflicts_with_all = ["clips", "tune"])]
@@ -117,6 +121,9 @@ pub struct CovarianceReport {
     pub coverage_3sigma: f64,
     /// Frames that carried a covariance.
     pub frames: usize,
+    /// The factor on every covariance that would put exactly a calibrated Gaussian's 73.9 % inside 2σ here:
+    /// the 73.9 % quantile of the squared Mahalanobis distances over 4.
+    pub scale_for_2sigma: f64,
 }
 
 #[derive(Default, Clone)]
@@ -126,6 +133,7 @@ pub struct CovarianceSums {
     joints: f64,
     frames: usize,
     shells: esfp::filter::CoverageSums,
+    squared_mahalanobis: Vec<f32>,
 }
 
 /// χ² quantile of 3 degrees of freedom at 0.95.
@@ -145,6 +153,7 @@ impl CovarianceSums {
             let error = real - estimate;
             let mahalanobis = (error.transpose() * inverse * error)[(0, 0)];
             self.inside += f64::from(u8::from(mahalanobis <= CHI2_3_95));
+            self.squared_mahalanobis.push(mahalanobis as f32);
             let log_det = sigma.determinant().max(f64::MIN_POSITIVE).ln();
             self.nll += 0.5 * (mahalanobis + log_det + 3.0 * (2.0 * std::f64::consts::PI).ln());
             self.joints += 1.0;
@@ -157,6 +166,8 @@ impl CovarianceSums {
         self.joints += other.joints;
         self.frames += other.frames;
         self.shells.merge(&other.shells);
+        self.squared_mahalanobis
+            .extend_from_slice(&other.squared_mahalanobis);
     }
 
     pub fn report(&self) -> Option<CovarianceReport> {
@@ -169,6 +180,13 @@ impl CovarianceSums {
             coverage_2sigma,
             coverage_3sigma,
             frames: self.frames,
+            scale_for_2sigma: {
+                let mut sorted = self.squared_mahalanobis.clone();
+                sorted.sort_by(f32::total_cmp);
+                let at =
+                    ((sorted.len() as f64 * 0.739) as usize).min(sorted.len().saturating_sub(1));
+                sorted.get(at).map_or(f64::NAN, |q| f64::from(*q) / 4.0)
+            },
         })
     }
 }
@@ -273,7 +291,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if !args.joints.is_empty() {
         return run_joints(args);
     }
-    let clips = load_clips(&args.clips, args.split, args.max_frames)?;
+    let mut clips = if args.demo && args.clips.is_empty() {
+        Vec::new()
+    } else {
+        load_clips(&args.clips, args.split, args.max_frames)?
+    };
+    if args.demo {
+        clips.push(motion::procedural::demo_clip());
+    }
     let frames: usize = clips.iter().map(|c| c.frames.len()).sum();
     if frames == 0 {
         bail!("no frames to evaluate");
@@ -508,7 +533,11 @@ pub fn evaluate_smoothers(
         let mut per_method = Vec::with_capacity(methods.len());
         let mut outputs = Vec::new();
         for (name, smoother) in methods.iter_mut() {
-            let input = if name == "clean" { &clip.frames } else { &noisy };
+            let input = if name == "clean" {
+                &clip.frames
+            } else {
+                &noisy
+            };
             let mut sums = MethodSums::default();
             outputs.clear();
             let started = Instant::now();
@@ -651,25 +680,32 @@ fn run_joints(args: &EvalArgs) -> Result<()> {
         if with_pose == 0 {
             bail!("{}: no frame holds a pose", path.display());
         }
-        files.push((path.clone(), motion.fps, motion.frames.len(), with_pose, count));
+        files.push((
+            path.clone(),
+            motion.fps,
+            motion.frames.len(),
+            with_pose,
+            count,
+        ));
     }
     let threads = thread_count(args.threads);
     let build = || build_named(&args.methods, args.seed);
     let described = build()?;
     let bar = progress(stretches.len(), "evaluating");
-    let work = |_: usize, stretch: &Stretch, methods: &mut Methods| -> Result<Vec<(GtFreeSums, f64)>> {
-        let mut per_method = Vec::with_capacity(methods.len());
-        for (_, smoother) in methods.iter_mut() {
-            let started = Instant::now();
-            let out = smooth::smooth_clip(smoother.as_mut(), &stretch.frames);
-            let seconds = started.elapsed().as_secs_f64();
-            let predicted: Vec<Pose> = out.iter().map(|f| f.pose).collect();
-            let mut sums = GtFreeSums::default();
-            sums.add_clip(&predicted, &stretch.frames);
-            per_method.push((sums, seconds));
-        }
-        Ok(per_method)
-    };
+    let work =
+        |_: usize, stretch: &Stretch, methods: &mut Methods| -> Result<Vec<(GtFreeSums, f64)>> {
+            let mut per_method = Vec::with_capacity(methods.len());
+            for (_, smoother) in methods.iter_mut() {
+                let started = Instant::now();
+                let out = smooth::smooth_clip(smoother.as_mut(), &stretch.frames);
+                let seconds = started.elapsed().as_secs_f64();
+                let predicted: Vec<Pose> = out.iter().map(|f| f.pose).collect();
+                let mut sums = GtFreeSums::default();
+                sums.add_clip(&predicted, &stretch.frames);
+                per_method.push((sums, seconds));
+            }
+            Ok(per_method)
+        };
     let results = parallel_map(&stretches, threads, &build, &work, &bar)?;
     bar.finish_and_clear();
     let rows = |pick: &dyn Fn(usize) -> bool| -> Vec<GtFreeMethodReport> {
@@ -705,14 +741,16 @@ fn run_joints(args: &EvalArgs) -> Result<()> {
     let per_file: Vec<GtFreeFileReport> = files
         .iter()
         .enumerate()
-        .map(|(f, (path, fps, frames, with_pose, count))| GtFreeFileReport {
-            file: path.display().to_string(),
-            fps: *fps,
-            frames: *frames,
-            frames_with_pose: *with_pose,
-            stretches: *count,
-            methods: rows(&|file| file == f),
-        })
+        .map(
+            |(f, (path, fps, frames, with_pose, count))| GtFreeFileReport {
+                file: path.display().to_string(),
+                fps: *fps,
+                frames: *frames,
+                frames_with_pose: *with_pose,
+                stretches: *count,
+                methods: rows(&|file| file == f),
+            },
+        )
         .collect();
     let report = GtFreeReport {
         mode: "joints",
@@ -743,7 +781,12 @@ fn run_joints(args: &EvalArgs) -> Result<()> {
         for m in methods {
             table.push_str(&format!(
                 "| {short} | {} | {:.2} | {:.5} | {:.5} | {:.2} | {:.2} |\n",
-                m.name, m.bone_std_mm, m.mean_accel, m.mean_jerk, m.raw_deviation_mm, m.raw_deviation_p95_mm
+                m.name,
+                m.bone_std_mm,
+                m.mean_accel,
+                m.mean_jerk,
+                m.raw_deviation_mm,
+                m.raw_deviation_p95_mm
             ));
         }
     }

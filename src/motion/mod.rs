@@ -7,6 +7,7 @@
 
 pub mod bvh;
 pub mod dataset;
+pub mod humanoid;
 pub mod procedural;
 pub mod rigs;
 
@@ -42,6 +43,12 @@ pub enum MotionError {
         file: PathBuf,
         rig: &'static str,
         joint: &'static str,
+    },
+    #[error("{}: cannot map the skeleton onto SMPL-24: no joint found for {missing} (the file's joints: {joints})", file.display())]
+    Unmappable {
+        file: PathBuf,
+        missing: String,
+        joints: String,
     },
     #[error("{}: the clip has no frames", file.display())]
     Empty { file: PathBuf },
@@ -139,20 +146,33 @@ pub fn load_bvh(path: &Path) -> Result<Clip, MotionError> {
 /// Converts a parsed BVH to an SMPL-24 clip in the body frame at [`TARGET_FPS`].
 pub fn clip_from_bvh(bvh: &bvh::Bvh) -> Result<Clip, MotionError> {
     let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
-    let rig = Rig::detect(&names).ok_or_else(|| MotionError::UnknownRig {
-        file: bvh.path.clone(),
-        first_joints: names.iter().take(6).copied().collect::<Vec<_>>().join(", "),
-    })?;
+    // The rigs of the shared data keep their tables (their in-between joints are chosen so every SMPL bone keeps
+    // its length); any other humanoid goes through the alias-and-hierarchy map.
+    let (sources, scale, z_up) = match Rig::detect(&names) {
+        Some(rig) => (
+            rigs::resolve(rig, |name| bvh.joint(name), &bvh.path)?,
+            rig.metres_per_unit(),
+            false,
+        ),
+        None => {
+            let map = humanoid::map(bvh)?;
+            (map.sources, map.metres_per_unit, map.z_up)
+        }
+    };
     if bvh.frames.is_empty() {
         return Err(MotionError::Empty {
             file: bvh.path.clone(),
         });
     }
-    let sources = rigs::resolve(rig, |name| bvh.joint(name), &bvh.path)?;
-    let scale = rig.metres_per_unit();
-    // Every rig here is Y-up with the performer's left along +X when facing +Z: (X, Y, Z) ↦ (Z, X, Y) is a
-    // proper rotation into x forward, y left, z up. The heading is fixed from the hips afterwards anyway.
-    let to_z_up = |v: Vector3<f64>| Vector3::new(v.z, v.x, v.y) * scale;
+    // Y-up files (all rigs of the shared data, Mixamo, CMU): (X, Y, Z) ↦ (Z, X, Y) is a proper rotation into
+    // x forward, y left, z up; Z-up files are already up. The heading is fixed from the hips afterwards anyway.
+    let to_z_up = |v: Vector3<f64>| {
+        if z_up {
+            v * scale
+        } else {
+            Vector3::new(v.z, v.x, v.y) * scale
+        }
+    };
     let mut frames: Vec<Pose> = bvh
         .frames
         .iter()

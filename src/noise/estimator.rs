@@ -5,9 +5,13 @@
 //! draws the same model (`training/noise.py`, `corrupt_estimator`). A clip is corrupted as follows:
 //! 1. A camera: a horizontal line of sight at a uniform random azimuth around the body.
 //! 2. For each axis class — image plane (the horizontal axis across the line of sight, and the vertical) and depth
-//!    (along it) — an AR(1) process per joint plus one shared by all joints (the whole body moving): stationary
-//!    standard deviation σ and lag-1 correlation ρ per 30 fps frame: e₀ ~ N(0, σ²), eₜ = ρ·eₜ₋₁ + √(1−ρ²)·σ·nₜ.
-//! 3. Outliers: each (frame, joint) with probability p gets a N(0, σ_o²) offset per coordinate.
+//!    (along it) — one AR(1) process shared by all joints (the whole body moving) plus each joint's own: unit
+//!    AR(1) processes with lag-1 correlation ρⱼ per 30 fps frame (e₀ ~ N(0, 1), eₜ = ρ·eₜ₋₁ + √(1−ρ²)·nₜ), with
+//!    heavy tails (with probability `outlier_probability` an innovation gets an extra N(0, `outlier_scale`²)),
+//!    mixed across joints by the fitted matrix M (`plane_mixing` / `ray_mixing`, the symmetric square root of
+//!    the joints' correlation: limbs err together, which keeps bone lengths steadier than independent noise would)
+//!    and scaled by σⱼ: ownⱼ = σⱼ·Σₖ Mⱼₖ·eₖ.
+//! 3. (Outliers are the heavy tails of step 2.)
 //! 4. Left/right swaps: per frame and limb (arm: shoulder to hand; leg: hip to foot) a swap starts with probability
 //!    `swap_probability / L` and lasts L = round(`swap_mean_frames`) frames, exchanging the two sides' joints.
 //! 5. Dropped frames: a drop starts with probability `drop_probability / L` (L = round(`drop_mean_frames`)) and the
@@ -27,8 +31,10 @@ use crate::skeleton::{JOINT_COUNT, Pose};
 const BLAZEPOSE_FILE: &str = include_str!("../../assets/models/noise_blazepose.json");
 
 /// Limbs that a swap exchanges: (left joints, right joints), shoulder to hand and hip to foot.
-pub const SWAP_CHAINS: [([usize; 4], [usize; 4]); 2] =
-    [([16, 18, 20, 22], [17, 19, 21, 23]), ([1, 4, 7, 10], [2, 5, 8, 11])];
+pub const SWAP_CHAINS: [([usize; 4], [usize; 4]); 2] = [
+    ([16, 18, 20, 22], [17, 19, 21, 23]),
+    ([1, 4, 7, 10], [2, 5, 8, 11]),
+];
 
 /// σ and ρ of one AR(1) process per axis class.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
@@ -44,8 +50,12 @@ pub struct AxisNoise {
 pub struct EstimatorNoise {
     pub joints: Vec<AxisNoise>,
     pub common: AxisNoise,
+    /// 24 × 24 mixing matrices of the per-joint processes (rows: joints).
+    pub plane_mixing: Vec<Vec<f64>>,
+    pub ray_mixing: Vec<Vec<f64>>,
     pub outlier_probability: f64,
-    pub outlier_sigma_m: f64,
+    /// Size of a heavy-tail innovation, in units of the process's standard deviation.
+    pub outlier_scale: f64,
     pub swap_probability: f64,
     pub swap_mean_frames: f64,
     pub drop_probability: f64,
@@ -66,9 +76,17 @@ pub fn blazepose() -> Option<&'static EstimatorNoise> {
             serde_json::from_str::<ProfileFile>(BLAZEPOSE_FILE)
                 .ok()
                 .map(|f| f.model)
-                .filter(|m| m.joints.len() == JOINT_COUNT)
+                .filter(|m| m.joints.len() == JOINT_COUNT && m.mixing_is_square())
         })
         .as_ref()
+}
+
+impl EstimatorNoise {
+    fn mixing_is_square(&self) -> bool {
+        [&self.plane_mixing, &self.ray_mixing]
+            .iter()
+            .all(|m| m.len() == JOINT_COUNT && m.iter().all(|row| row.len() == JOINT_COUNT))
+    }
 }
 
 fn normal(rng: &mut StdRng) -> f64 {
@@ -114,6 +132,7 @@ pub fn corrupt(frames: &[Pose], model: &EstimatorNoise, rng: &mut StdRng) -> Vec
     let ray = Vector3::new(azimuth.cos(), azimuth.sin(), 0.0);
     let across = Vector3::new(-azimuth.sin(), azimuth.cos(), 0.0);
     let up = Vector3::z();
+    let tail = model.outlier_probability.clamp(0.0, 1.0);
     for (axis, is_ray) in [(across, false), (up, false), (ray, true)] {
         let pick = |a: &AxisNoise| {
             if is_ray {
@@ -124,22 +143,30 @@ pub fn corrupt(frames: &[Pose], model: &EstimatorNoise, rng: &mut StdRng) -> Vec
         };
         let (sigma, rho) = pick(&model.common);
         let shared = ar1(rng, n, sigma, rho);
-        for (j, params) in model.joints.iter().enumerate() {
-            let (sigma, rho) = pick(params);
-            let own = ar1(rng, n, sigma, rho);
-            for t in 0..n {
-                noisy[t][j] += axis * (own[t] + shared[t]);
+        let mut unit: Vec<Vec<f64>> = model
+            .joints
+            .iter()
+            .map(|params| ar1(rng, n, 1.0, pick(params).1))
+            .collect();
+        if tail > 0.0 {
+            for series in &mut unit {
+                for value in series.iter_mut() {
+                    if rng.random_bool(tail) {
+                        *value += model.outlier_scale * normal(rng);
+                    }
+                }
             }
         }
-    }
-    if model.outlier_probability > 0.0 {
-        let p = model.outlier_probability.clamp(0.0, 1.0);
-        for pose in &mut noisy {
-            for joint in pose.iter_mut() {
-                if rng.random_bool(p) {
-                    let s = model.outlier_sigma_m;
-                    *joint += Vector3::new(normal(rng) * s, normal(rng) * s, normal(rng) * s);
-                }
+        let mixing = if is_ray {
+            &model.ray_mixing
+        } else {
+            &model.plane_mixing
+        };
+        for (j, params) in model.joints.iter().enumerate() {
+            let sigma = pick(params).0;
+            for t in 0..n {
+                let own: f64 = mixing[j].iter().zip(&unit).map(|(m, e)| m * e[t]).sum();
+                noisy[t][j] += axis * (sigma * own + shared[t]);
             }
         }
     }
@@ -181,20 +208,30 @@ mod tests {
 
     #[test]
     fn depth_noise_lies_along_the_drawn_line_of_sight_and_has_its_sd() {
+        // Identity mixing: each joint its own process.
         let axis = AxisNoise {
             plane_sigma_m: 0.0,
             plane_rho: 0.0,
             ray_sigma_m: 0.02,
             ray_rho: 0.5,
         };
+        let identity: Vec<Vec<f64>> = (0..JOINT_COUNT)
+            .map(|j| {
+                (0..JOINT_COUNT)
+                    .map(|k| f64::from(u8::from(j == k)))
+                    .collect()
+            })
+            .collect();
         let model = EstimatorNoise {
             joints: vec![axis; JOINT_COUNT],
             common: AxisNoise {
                 ray_sigma_m: 0.0,
                 ..axis
             },
+            plane_mixing: identity.clone(),
+            ray_mixing: identity,
             outlier_probability: 0.0,
-            outlier_sigma_m: 0.0,
+            outlier_scale: 0.0,
             swap_probability: 0.0,
             swap_mean_frames: 1.0,
             drop_probability: 0.0,
@@ -212,14 +249,45 @@ mod tests {
         assert!((xx * yy - xy * xy).abs() < 1e-9 * count * count);
         let sd = ((xx + yy) / count).sqrt();
         assert!((sd - 0.02).abs() < 0.002, "depth sd {sd}");
-        let longest = values
-            .iter()
-            .copied()
-            .fold(Vector3::zeros(), |a, v| if v.norm() > a.norm() { v } else { a });
+        let longest =
+            values.iter().copied().fold(
+                Vector3::zeros(),
+                |a, v| if v.norm() > a.norm() { v } else { a },
+            );
         let direction = longest.normalize();
         let depth: Vec<f64> = values.iter().map(|v| v.dot(&direction)).collect();
         let lag1 = depth.windows(2).map(|w| w[0] * w[1]).sum::<f64>()
             / depth.iter().map(|v| v * v).sum::<f64>();
         assert!((lag1 - 0.5).abs() < 0.06, "lag-1 {lag1}");
+    }
+
+    #[test]
+    fn with_the_committed_profile_neighbouring_joints_err_together() {
+        let model = blazepose().expect("profile parses");
+        let clean = vec![[Vector3::zeros(); JOINT_COUNT]; 3000];
+        let noisy = corrupt(&clean, model, &mut StdRng::seed_from_u64(5));
+        // Right elbow (19) and right wrist (21): their offsets correlate as the fit measured (0.7-0.8 between
+        // neighbours), so the forearm's length varies much less than either joint's position.
+        let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
+        let mut bone = Vec::new();
+        for pose in &noisy {
+            let (a, b) = (pose[19], pose[21]);
+            ab += a.dot(&b);
+            aa += a.dot(&a);
+            bb += b.dot(&b);
+            bone.push((b - a).norm());
+        }
+        let correlation = ab / (aa * bb).sqrt();
+        assert!(correlation > 0.4, "elbow-wrist correlation {correlation}");
+        let position_sd = (bb / noisy.len() as f64).sqrt();
+        let mean = bone.iter().sum::<f64>() / bone.len() as f64;
+        assert!(
+            position_sd > 0.005 && position_sd < 0.06,
+            "wrist sd {position_sd}"
+        );
+        assert!(
+            mean < 1.2 * position_sd,
+            "the wrist-elbow offset {mean} vs wrist sd {position_sd}"
+        );
     }
 }

@@ -87,6 +87,9 @@ pub struct HpstmConfig {
     pub threads: usize,
     /// Re-impose one skeleton (the running mean of the windows' bone lengths) on every fused pose.
     pub constant_bones: bool,
+    /// Factor on every reported covariance: the calibration of the model card next to the model file
+    /// (`covariance_calibration.scale` in `hpstm.json`), 1 where the card has none. `None`: read it from the card.
+    pub covariance_scale: Option<f64>,
 }
 
 impl Default for HpstmConfig {
@@ -98,8 +101,27 @@ impl Default for HpstmConfig {
             batch_windows: 1,
             threads: 1,
             constant_bones: std::env::var_os(FREE_BONES_ENV).is_none(),
+            covariance_scale: None,
         }
     }
+}
+
+/// Environment variable: when set, covariances are reported as the model gives them (the calibration's ablation).
+pub const RAW_COVARIANCE_ENV: &str = "ESFP_HPSTM_RAW_COVARIANCE";
+
+/// The covariance calibration of the model card beside `model` (`X.onnx` → `X.json`, key
+/// `covariance_calibration.scale`): 1 when there is no card, no such key, or `$ESFP_HPSTM_RAW_COVARIANCE` is set.
+/// Fitted by `training/calibrate.py` so that the 2σ coverage on held-out bodies and noise is near a Gaussian's.
+pub fn card_covariance_scale(model: &Path) -> f64 {
+    if std::env::var_os(RAW_COVARIANCE_ENV).is_some() {
+        return 1.0;
+    }
+    std::fs::read_to_string(model.with_extension("json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .and_then(|card| card["covariance_calibration"]["scale"].as_f64())
+        .filter(|scale| scale.is_finite() && *scale > 0.0)
+        .unwrap_or(1.0)
 }
 
 /// `$ESFP_HPSTM_MODEL`, else the model committed with the crate (`assets/models/hpstm.onnx`).
@@ -202,9 +224,13 @@ impl Hpstm {
         }
         let session = load_session(&config.model, config.threads.max(1))?;
         let batch = config.batch_windows.max(1);
+        let covariance_scale = config
+            .covariance_scale
+            .unwrap_or_else(|| card_covariance_scale(&config.model));
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
+                covariance_scale: Some(covariance_scale),
                 ..config
             },
             session,
@@ -383,6 +409,12 @@ impl Hpstm {
                         }
                         _ => fused,
                     };
+                    let scale = self.config.covariance_scale.unwrap_or(1.0);
+                    if scale != 1.0 {
+                        for sigma in covariance.iter_mut() {
+                            *sigma *= scale;
+                        }
+                    }
                     SmoothedFrame {
                         index: self.next_emit,
                         pose,
