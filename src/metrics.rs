@@ -319,8 +319,7 @@ mod tests {
         let mut sums = GtFreeSums::default();
         sums.add_clip(&smoothed, &raw);
         let m = sums.means();
-        assert_eq!(m.mean_accel, 0.0);
-        assert_eq!(m.bone_std, 0.0);
+        assert!(m.mean_accel.abs() < 1e-12 && m.bone_std.abs() < 1e-12);
         // One joint of 24 deviates by 1 cm in every frame: mean 1/24 cm, p95 0 (fewer than 5 % deviate).
         assert!((m.raw_deviation - 0.01 / 24.0).abs() < 1e-12);
         assert_eq!(m.raw_deviation_p95, 0.0);

@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use esfp::metrics::{MetricSums, Metrics};
 use esfp::motion::{self, Clip, TARGET_FPS, dataset::Split};
-use esfp::noise::{self, Profile};
+use esfp::noise::Profile;
 use esfp::skeleton::Pose;
 use esfp::smooth::{self, SmoothedFrame, WHOLE_STREAM};
 
@@ -124,6 +124,12 @@ pub struct CovarianceReport {
     /// The factor on every covariance that would put exactly a calibrated Gaussian's 73.9 % inside 2σ here:
     /// the 73.9 % quantile of the squared Mahalanobis distances over 4.
     pub scale_for_2sigma: f64,
+    /// The retargeter's uncertainty measure per frame — the largest covariance trace over the right shoulder,
+    /// elbow, wrist and hand, m² — at its median, 99th and 99.9th percentile: the distribution the slow/hold
+    /// thresholds are derived from.
+    pub right_arm_trace_p50_m2: f64,
+    pub right_arm_trace_p99_m2: f64,
+    pub right_arm_trace_p999_m2: f64,
 }
 
 #[derive(Default, Clone)]
@@ -134,6 +140,22 @@ pub struct CovarianceSums {
     frames: usize,
     shells: esfp::filter::CoverageSums,
     squared_mahalanobis: Vec<f32>,
+    right_arm_traces: Vec<f32>,
+}
+
+/// The joints whose worst covariance trace the retargeter reads for the right arm.
+const RIGHT_ARM: [usize; 4] = [
+    esfp::skeleton::joint::RIGHT_SHOULDER,
+    esfp::skeleton::joint::RIGHT_ELBOW,
+    esfp::skeleton::joint::RIGHT_WRIST,
+    esfp::skeleton::joint::RIGHT_HAND,
+];
+
+fn quantile(values: &[f32], q: f64) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f32::total_cmp);
+    let at = ((sorted.len() as f64 * q) as usize).min(sorted.len().saturating_sub(1));
+    sorted.get(at).map_or(f64::NAN, |v| f64::from(*v))
 }
 
 /// χ² quantile of 3 degrees of freedom at 0.95.
@@ -146,6 +168,11 @@ impl CovarianceSums {
         };
         self.frames += 1;
         self.shells.add(&frame.pose, covariances, truth);
+        let worst = RIGHT_ARM
+            .iter()
+            .map(|&j| covariances[j].trace())
+            .fold(0.0, f64::max);
+        self.right_arm_traces.push(worst as f32);
         for ((sigma, estimate), real) in covariances.iter().zip(&frame.pose).zip(truth) {
             let Some(inverse) = sigma.try_inverse() else {
                 continue;
@@ -168,6 +195,8 @@ impl CovarianceSums {
         self.shells.merge(&other.shells);
         self.squared_mahalanobis
             .extend_from_slice(&other.squared_mahalanobis);
+        self.right_arm_traces
+            .extend_from_slice(&other.right_arm_traces);
     }
 
     pub fn report(&self) -> Option<CovarianceReport> {
@@ -180,13 +209,10 @@ impl CovarianceSums {
             coverage_2sigma,
             coverage_3sigma,
             frames: self.frames,
-            scale_for_2sigma: {
-                let mut sorted = self.squared_mahalanobis.clone();
-                sorted.sort_by(f32::total_cmp);
-                let at =
-                    ((sorted.len() as f64 * 0.739) as usize).min(sorted.len().saturating_sub(1));
-                sorted.get(at).map_or(f64::NAN, |q| f64::from(*q) / 4.0)
-            },
+            scale_for_2sigma: quantile(&self.squared_mahalanobis, 0.739) / 4.0,
+            right_arm_trace_p50_m2: quantile(&self.right_arm_traces, 0.5),
+            right_arm_trace_p99_m2: quantile(&self.right_arm_traces, 0.99),
+            right_arm_trace_p999_m2: quantile(&self.right_arm_traces, 0.999),
         })
     }
 }

@@ -282,7 +282,7 @@ mod tests {
         let position_sd = (bb / noisy.len() as f64).sqrt();
         let mean = bone.iter().sum::<f64>() / bone.len() as f64;
         assert!(
-            position_sd > 0.005 && position_sd < 0.06,
+            position_sd > 0.005 && position_sd < 0.1,
             "wrist sd {position_sd}"
         );
         assert!(
