@@ -19,6 +19,7 @@ def main():
     parser.add_argument("--eval", type=Path, nargs="*", default=[],
                         help="esfp eval JSON reports to embed (with the command that produced them)")
     parser.add_argument("--eval-command", action="append", default=[])
+    parser.add_argument("--extra", type=Path, help="JSON object merged into the card (results, calibration)")
     args = parser.parse_args()
     checkpoint = torch.load(args.run / "final.pt")
     history = checkpoint.get("history", [])
@@ -55,7 +56,15 @@ def main():
                 {"name": "CMU Graphics Lab Motion Capture Database (iClone CC_Base retarget, subjects 1-7)",
                  "licence": "CMU terms: free for research and commercial use"},
             ],
-            "noise": "fresh draw every batch; 75% profile complex, 25% profile train (SMOOTHING.md)",
+            "noise": "fresh draw every batch (training/noise.py): 55% profile complex, 20% train, 25% blazepose "
+                     "(assets/models/noise_blazepose.json, fitted to the estimator's output on the shared videos); "
+                     "in 8% of noisy windows one limb is occluded for 5-40 frames (training/data.py, occlude)",
+            "bodies": "every window retargeted onto a drawn body (training/bodies.py): base layout the clip's own "
+                      "(20%) or a rig template (SMPL rest skeleton, Bandai Namco, iClone CC_Base, raw CMU 31-joint; "
+                      "geometry only), human proportions on top (size sd 5.5%, segment factors sd 4-7%, 1.5% "
+                      "asymmetry; sources in bodies.py), 30% in BlazePose's joint layout (estimate::smpl); mirrored "
+                      "clips from the export",
+            "rig_templates": [{"name": t["name"], "source": t["source"]} for t in data_meta.get("rig_templates", [])],
         },
         "validation": history[-1] if history else None,
         "validation_note": "val_*_mm: MPJPE of single-window predictions (no fusion) at the window centre, at the "
@@ -68,7 +77,10 @@ def main():
         ],
         "command": args.command,
         "trained_from_commit": args.commit,
+        "training_minutes": round(history[-1]["minutes"], 1) if history else None,
     }
+    if args.extra:
+        card.update(json.loads(args.extra.read_text()))
     args.out.write_text(json.dumps(card, indent=1) + "\n")
 
 

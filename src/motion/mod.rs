@@ -1,5 +1,6 @@
 //! Motion clips: 24 SMPL joints per frame in metres, in the body frame, at a known frame rate; BVH loading for the
-//! three rigs of the shared data ([`rigs`]), and the dataset splits ([`dataset`]).
+//! three rigs of the shared data ([`rigs`]) and for any other humanoid rig by name aliases and the hierarchy
+//! ([`humanoid`]: cgspeed and ASF-converted CMU, Mixamo, SMPL-named, ...), and the dataset splits ([`dataset`]).
 //!
 //! Body frame: x forward, y left (the performer's left), z up, right-handed, metres. A loaded clip is turned about
 //! z and shifted so that at its first frame the pelvis is above the origin and the performer faces +x (forward =

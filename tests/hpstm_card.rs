@@ -1,0 +1,57 @@
+//! The model card does not lie: one of its result rows — the built-in demo motion (SMPL skeleton) with the
+//! `complex` profile, the cross-skeleton row (b) — is recomputed here with `esfp eval` on the committed model and
+//! must match the card to 0.01 mm. Needs no data files.
+
+use std::process::Command;
+
+const CARD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/hpstm.json");
+
+fn row<'a>(report: &'a serde_json::Value, method: &str) -> &'a serde_json::Value {
+    report["methods"]
+        .as_array()
+        .and_then(|methods| methods.iter().find(|m| m["name"] == method))
+        .unwrap_or_else(|| panic!("no `{method}` row"))
+}
+
+#[test]
+fn the_cards_demo_row_is_what_esfp_eval_measures() {
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(CARD).expect("the card exists"))
+            .expect("the card is JSON");
+    let recorded = card["results"]["b_demo_complex"]["report"].clone();
+    assert!(
+        recorded.is_object(),
+        "the card holds results.b_demo_complex.report"
+    );
+    let out = std::env::temp_dir().join(format!("esfp-card-{}.json", std::process::id()));
+    let status = Command::new(env!("CARGO_BIN_EXE_esfp"))
+        .args(["eval", "--demo", "--profile", "complex", "--methods"])
+        .arg("savgol,hpstm")
+        .arg("--json")
+        .arg(&out)
+        .env_remove("ESFP_HPSTM_MODEL")
+        .env_remove("ESFP_HPSTM_RAW_COVARIANCE")
+        .status()
+        .expect("esfp runs");
+    assert!(status.success());
+    let measured: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("report written")).unwrap();
+    let _ = std::fs::remove_file(&out);
+    for method in ["savgol", "hpstm"] {
+        for key in ["mpjpe_mm", "accel_error_mm", "bone_std_mm"] {
+            let card_value = row(&recorded, method)[key].as_f64().unwrap();
+            let now = row(&measured, method)[key].as_f64().unwrap();
+            assert!(
+                (card_value - now).abs() < 0.01,
+                "{method} {key}: card {card_value}, esfp eval now {now}"
+            );
+        }
+    }
+    let coverage = row(&measured, "hpstm")["covariance"]["coverage_2sigma"]
+        .as_f64()
+        .unwrap();
+    let card_coverage = row(&recorded, "hpstm")["covariance"]["coverage_2sigma"]
+        .as_f64()
+        .unwrap();
+    assert!((coverage - card_coverage).abs() < 1e-3);
+}
