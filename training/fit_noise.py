@@ -260,6 +260,10 @@ def main():
     parser.add_argument("--report", type=Path, required=True)
     parser.add_argument("--window-s", type=float, default=0.55, help="Savitzky-Golay window of the reference")
     parser.add_argument("--iterations", type=int, default=4)
+    parser.add_argument("--max-rho", type=float, default=0.99,
+                        help="cap on every lag-1 correlation (per 30 fps frame) the fit may choose: noise slower "
+                             "than the reference smoothing's window is invisible to the fit, and an uncapped "
+                             "correction turns unexplained residual into slow drift")
     args = parser.parse_args()
     per_clip, weights, references, fps_list, windows = [], [], [], [], []
     for path in args.joints:
@@ -287,11 +291,12 @@ def main():
                 entry = model["joints"][j]
                 entry[f"{kind}_sigma_m"] *= m[f"{kind}_sigma_m"] / max(s[f"{kind}_sigma_m"], 1e-6)
                 entry[f"{kind}_rho"] = float(np.clip(entry[f"{kind}_rho"] + m[f"{kind}_rho"] - s[f"{kind}_rho"],
-                                                     0.0, 0.99))
+                                                     0.0, args.max_rho))
         for kind in ("plane", "ray"):
             m, s, entry = measured["common"], simulated["common"], model["common"]
             entry[f"{kind}_sigma_m"] *= m[f"{kind}_sigma_m"] / max(s[f"{kind}_sigma_m"], 1e-6)
-            entry[f"{kind}_rho"] = float(np.clip(entry[f"{kind}_rho"] + m[f"{kind}_rho"] - s[f"{kind}_rho"], 0.0, 0.99))
+            entry[f"{kind}_rho"] = float(np.clip(entry[f"{kind}_rho"] + m[f"{kind}_rho"] - s[f"{kind}_rho"], 0.0,
+                                                 args.max_rho))
         # The heavy tail is taken as measured (rate and size relative to the inliers): corrected by the loop it
         # trades rate against size without converging, since outliers also widen the robust sd they are judged by.
         for key, stat in (("swap_probability", "swap_rate"),):
@@ -309,7 +314,7 @@ def main():
         "name": "blazepose",
         "fitted_by": "training/fit_noise.py",
         "command": "training/fit_noise.py --joints " + " ".join(p.name for p in args.joints)
-                   + f" --window-s {args.window_s}",
+                   + f" --window-s {args.window_s} --max-rho {args.max_rho}",
         "sources": [{"file": p.name, "frames_with_pose": w, "fps": f} for p, w, f in zip(args.joints, weights,
                                                                                           fps_list)],
         "fps": FPS_OUT,
