@@ -197,3 +197,33 @@ fn torch_noise_matches_the_rust_noise_model() {
         assert_close(&format!("{name}_median_error_m"), median, &torch, 0.02, 0.0);
     }
 }
+
+/// The estimator profile: the torch draw (training) and the Rust one (evaluation) agree in size, vertical spread and
+/// bone-length spread on the fixed pose, over as many short sequences (each its own camera azimuth) as the fixture.
+#[test]
+fn blazepose_statistics_match() {
+    let (pose, _, torch) = load();
+    let (sequences, frames) = (64, 400);
+    let clean = vec![pose; frames];
+    let (mut errors, mut vertical, mut bone_std) = (Vec::new(), Vec::new(), 0.0);
+    for seed in 0..sequences {
+        let noisy = Profile::Blazepose.corrupt(&clean, 1000 + seed);
+        for (n, c) in noisy.iter().zip(&clean) {
+            for (a, b) in n.iter().zip(c) {
+                errors.push((a - b).norm());
+                vertical.push(a.z - b.z);
+            }
+        }
+        for (parent, child) in bones() {
+            let lengths: Vec<f64> = noisy.iter().map(|p| (p[child] - p[parent]).norm()).collect();
+            bone_std += std_dev(lengths.iter().copied()) / (sequences as f64 * (JOINT_COUNT - 1) as f64);
+        }
+    }
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    assert_close("blazepose_mean_error_m", mean, &torch, 0.05, 0.0);
+    assert_close("blazepose_median_error_m", median, &torch, 0.05, 0.0);
+    assert_close("blazepose_vertical_std_m", std_dev(vertical.iter().copied()), &torch, 0.05, 0.0);
+    assert_close("blazepose_bone_std_m", bone_std, &torch, 0.08, 0.0);
+}

@@ -19,7 +19,7 @@ import torch
 
 from export import load_checkpoint
 from model import PARENTS, WINDOW, Exported, bone_vectors
-from noise import PROFILES, Profile, corrupt
+from noise import PROFILES, Profile, corrupt, corrupt_estimator, load_estimator_profile
 from synthetic import clip
 
 FIXTURE_POSE_SEED = 3
@@ -53,7 +53,28 @@ def noise_statistics(pose: np.ndarray, frames: int, seed: int) -> dict:
         error = run(PROFILES[name]).norm(dim=-1)
         stats[f"{name}_mean_error_m"] = error.mean().item()
         stats[f"{name}_median_error_m"] = error.median().item()
+    stats.update(estimator_statistics(pose, seed))
     return stats
+
+
+BLAZEPOSE_SEQUENCES, BLAZEPOSE_FRAMES = 64, 400
+
+
+def estimator_statistics(pose: np.ndarray, seed: int) -> dict:
+    """The `blazepose` profile (assets/models/noise_blazepose.json) on the fixed pose: many short sequences, since
+    each draws its own camera azimuth."""
+    model = load_estimator_profile(Path(__file__).resolve().parent.parent / "assets/models/noise_blazepose.json")
+    clean = torch.from_numpy(np.repeat(pose[None, None], BLAZEPOSE_FRAMES, axis=1)).float()
+    clean = clean.expand(BLAZEPOSE_SEQUENCES, -1, -1, -1).contiguous()
+    noisy = corrupt_estimator(clean, model, torch.Generator().manual_seed(seed)).double()
+    error = noisy - clean.double()
+    lengths = bone_vectors(noisy).norm(dim=-1)  # [S, F, 23]
+    return {
+        "blazepose_mean_error_m": error.norm(dim=-1).mean().item(),
+        "blazepose_median_error_m": error.norm(dim=-1).median().item(),
+        "blazepose_vertical_std_m": error[..., 2].std().item(),
+        "blazepose_bone_std_m": lengths.std(dim=1).mean().item(),
+    }
 
 
 def fuse_reference(window_joints, window_cov, frames: int, lookahead: int, precision: bool) -> np.ndarray:
