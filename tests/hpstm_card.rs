@@ -55,3 +55,40 @@ fn the_cards_demo_row_is_what_esfp_eval_measures() {
         .unwrap();
     assert!((coverage - card_coverage).abs() < 1e-3);
 }
+
+/// The card's covariance calibration is what the smoother applies: every reported covariance is the network's
+/// times `covariance_calibration.scale`.
+#[test]
+fn the_smoother_applies_the_cards_covariance_scale() {
+    use esfp::smooth::hpstm::{Hpstm, HpstmConfig, card_covariance_scale, default_model_path};
+    use esfp::smooth::smooth_clip;
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(CARD).expect("the card exists")).unwrap();
+    let scale = card["covariance_calibration"]["scale"]
+        .as_f64()
+        .expect("the card holds covariance_calibration.scale");
+    if std::env::var_os("ESFP_HPSTM_MODEL").is_some() {
+        eprintln!("SKIPPED: ESFP_HPSTM_MODEL points the smoother at another model than the card's");
+        return;
+    }
+    assert_eq!(card_covariance_scale(&default_model_path()), scale);
+    let frames = esfp::motion::procedural::demo_clip().frames[..60].to_vec();
+    let run = |covariance_scale| {
+        let mut smoother = Hpstm::new(HpstmConfig {
+            covariance_scale,
+            ..HpstmConfig::default()
+        })
+        .expect("the committed model loads");
+        smooth_clip(&mut smoother, &frames)
+    };
+    let (calibrated, raw) = (run(None), run(Some(1.0)));
+    for (c, r) in calibrated.iter().zip(&raw) {
+        let (c, r) = (
+            c.covariance.as_ref().unwrap(),
+            r.covariance.as_ref().unwrap(),
+        );
+        for (a, b) in c.iter().zip(r.iter()) {
+            assert!((a - b * scale).amax() <= 1e-12 * (1.0 + b.amax() * scale));
+        }
+    }
+}

@@ -215,8 +215,12 @@ fn blazepose_statistics_match() {
             }
         }
         for (parent, child) in bones() {
-            let lengths: Vec<f64> = noisy.iter().map(|p| (p[child] - p[parent]).norm()).collect();
-            bone_std += std_dev(lengths.iter().copied()) / (sequences as f64 * (JOINT_COUNT - 1) as f64);
+            let lengths: Vec<f64> = noisy
+                .iter()
+                .map(|p| (p[child] - p[parent]).norm())
+                .collect();
+            bone_std +=
+                std_dev(lengths.iter().copied()) / (sequences as f64 * (JOINT_COUNT - 1) as f64);
         }
     }
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
@@ -224,6 +228,12 @@ fn blazepose_statistics_match() {
     let median = errors[errors.len() / 2];
     assert_close("blazepose_mean_error_m", mean, &torch, 0.05, 0.0);
     assert_close("blazepose_median_error_m", median, &torch, 0.05, 0.0);
-    assert_close("blazepose_vertical_std_m", std_dev(vertical.iter().copied()), &torch, 0.05, 0.0);
+    assert_close(
+        "blazepose_vertical_std_m",
+        std_dev(vertical.iter().copied()),
+        &torch,
+        0.05,
+        0.0,
+    );
     assert_close("blazepose_bone_std_m", bone_std, &torch, 0.08, 0.0);
 }

@@ -43,6 +43,8 @@ fn smoother(lookahead_frames: usize, fusion: Fusion, batch_windows: usize) -> Hp
         fusion,
         batch_windows,
         constant_bones: false,
+        // The fixture holds the network's own covariances; the card's calibration factor is checked elsewhere.
+        covariance_scale: Some(1.0),
         ..HpstmConfig::default()
     })
     .expect("the committed model loads (assets/models/hpstm.onnx)")
@@ -170,6 +172,7 @@ fn constant_bones_keep_one_skeleton_and_stay_near_the_fused_pose() {
         let mut constrained = Hpstm::new(HpstmConfig {
             lookahead_frames: lookahead,
             constant_bones: true,
+            covariance_scale: Some(1.0),
             ..HpstmConfig::default()
         })
         .unwrap();
