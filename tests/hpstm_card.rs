@@ -56,39 +56,50 @@ fn the_cards_demo_row_is_what_esfp_eval_measures() {
     assert!((coverage - card_coverage).abs() < 1e-3);
 }
 
-/// The card's covariance calibration is what the smoother applies: every reported covariance is the network's
-/// times `covariance_calibration.scale`.
+/// The card's covariance calibration is what the smoother applies: the network's covariance times
+/// `covariance_calibration.scale`, plus `residual_weight` times the local residual term.
 #[test]
-fn the_smoother_applies_the_cards_covariance_scale() {
-    use esfp::smooth::hpstm::{Hpstm, HpstmConfig, card_covariance_scale, default_model_path};
+fn the_smoother_applies_the_cards_covariance_calibration() {
+    use esfp::smooth::hpstm::{
+        Hpstm, HpstmConfig, card_covariance_scale, card_residual_weight, default_model_path,
+    };
     use esfp::smooth::smooth_clip;
     let card: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(CARD).expect("the card exists")).unwrap();
-    let scale = card["covariance_calibration"]["scale"]
+    let calibration = &card["covariance_calibration"];
+    let scale = calibration["scale"]
         .as_f64()
         .expect("the card holds covariance_calibration.scale");
+    let weight = calibration["residual_weight"].as_f64().unwrap_or(0.0);
     if std::env::var_os("ESFP_HPSTM_MODEL").is_some() {
         eprintln!("SKIPPED: ESFP_HPSTM_MODEL points the smoother at another model than the card's");
         return;
     }
     assert_eq!(card_covariance_scale(&default_model_path()), scale);
+    assert_eq!(card_residual_weight(&default_model_path()), weight);
     let frames = esfp::motion::procedural::demo_clip().frames[..60].to_vec();
-    let run = |covariance_scale| {
+    let run = |covariance_scale, residual_weight| {
         let mut smoother = Hpstm::new(HpstmConfig {
             covariance_scale,
+            residual_weight,
             ..HpstmConfig::default()
         })
         .expect("the committed model loads");
         smooth_clip(&mut smoother, &frames)
     };
-    let (calibrated, raw) = (run(None), run(Some(1.0)));
-    for (c, r) in calibrated.iter().zip(&raw) {
-        let (c, r) = (
-            c.covariance.as_ref().unwrap(),
-            r.covariance.as_ref().unwrap(),
-        );
-        for (a, b) in c.iter().zip(r.iter()) {
+    let (calibrated, raw, with_residual) = (
+        run(None, Some(0.0)),
+        run(Some(1.0), Some(0.0)),
+        run(None, Some(1.0)),
+    );
+    for ((c, r), w) in calibrated.iter().zip(&raw).zip(&with_residual) {
+        let c = c.covariance.as_ref().unwrap();
+        let r = r.covariance.as_ref().unwrap();
+        let w = w.covariance.as_ref().unwrap();
+        for ((a, b), d) in c.iter().zip(r.iter()).zip(w.iter()) {
             assert!((a - b * scale).amax() <= 1e-12 * (1.0 + b.amax() * scale));
+            // The residual term only ever adds uncertainty.
+            assert!(d.trace() >= a.trace() - 1e-15);
         }
     }
 }

@@ -45,6 +45,7 @@ fn smoother(lookahead_frames: usize, fusion: Fusion, batch_windows: usize) -> Hp
         constant_bones: false,
         // The fixture holds the network's own covariances; the card's calibration factor is checked elsewhere.
         covariance_scale: Some(1.0),
+        residual_weight: Some(0.0),
         ..HpstmConfig::default()
     })
     .expect("the committed model loads (assets/models/hpstm.onnx)")
@@ -173,6 +174,7 @@ fn constant_bones_keep_one_skeleton_and_stay_near_the_fused_pose() {
             lookahead_frames: lookahead,
             constant_bones: true,
             covariance_scale: Some(1.0),
+            residual_weight: Some(0.0),
             ..HpstmConfig::default()
         })
         .unwrap();

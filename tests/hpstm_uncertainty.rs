@@ -40,11 +40,42 @@ fn occlude_right_arm(frames: &mut [Pose], seed: u64) {
     }
 }
 
-/// The retargeter's counts over a stream smoothed by the committed model, one tick per frame.
+/// The retargeter's uncertainty measure: the largest covariance trace over the right shoulder, elbow, wrist, hand.
+fn arm_trace(frame: &esfp::smooth::SmoothedFrame) -> f64 {
+    let arm = [
+        joint::RIGHT_SHOULDER,
+        joint::RIGHT_ELBOW,
+        joint::RIGHT_WRIST,
+        joint::RIGHT_HAND,
+    ];
+    frame.covariance.as_ref().map_or(0.0, |c| {
+        arm.iter().map(|&j| c[j].trace()).fold(0.0, f64::max)
+    })
+}
+
+/// The retargeter's counts over a stream smoothed by the committed model, one tick per frame, and the frames that
+/// slowed or held the arm.
 fn follow(frames: &[Pose]) -> (RetargetStats, Vec<usize>) {
     let mut smoother = Hpstm::new(HpstmConfig::default())
         .expect("the committed model loads (assets/models/hpstm.onnx)");
     let smoothed = smooth_clip(&mut smoother, frames);
+    let traces: Vec<f64> = smoothed.iter().map(arm_trace).collect();
+    let inside = traces[START..START + FRAMES]
+        .iter()
+        .copied()
+        .fold(0.0, f64::max);
+    let outside = traces[..START]
+        .iter()
+        .chain(&traces[START + FRAMES..])
+        .copied()
+        .fold(0.0, f64::max);
+    let mut sorted_inside = traces[START..START + FRAMES].to_vec();
+    sorted_inside.sort_by(f64::total_cmp);
+    eprintln!(
+        "right-arm trace: max {outside:.2e} m² outside frames {START}..{}, inside max {inside:.2e}, median {:.2e}",
+        START + FRAMES,
+        sorted_inside[FRAMES / 2]
+    );
     let config = RetargetConfig {
         command_rate_hz: 30.0,
         ..RetargetConfig::default()
@@ -71,14 +102,11 @@ fn an_occluded_right_arm_slows_or_holds_the_arm_and_clean_streams_never_do() {
     let clip = demo_clip();
     assert!(clip.frames.len() > START + FRAMES + 40);
     let noisy = Profile::Blazepose.corrupt(&clip.frames, 11);
-    for (name, stream) in [("noise-free", &clip.frames), ("blazepose noise", &noisy)] {
-        let (stats, affected) = follow(stream);
-        assert_eq!(
-            stats.slowed + stats.held_uncertain,
-            0,
-            "the {name} stream slowed or held the arm at frames {affected:?}"
-        );
-    }
+    let clean: Vec<(&str, (RetargetStats, Vec<usize>))> =
+        [("noise-free", &clip.frames), ("blazepose noise", &noisy)]
+            .into_iter()
+            .map(|(name, stream)| (name, follow(stream)))
+            .collect();
     let mut occluded = noisy.clone();
     occlude_right_arm(&mut occluded, 5);
     let (stats, affected) = follow(&occluded);
@@ -86,6 +114,13 @@ fn an_occluded_right_arm_slows_or_holds_the_arm_and_clean_streams_never_do() {
         "occluded second: {} ticks slowed, {} held, at frames {affected:?}",
         stats.slowed, stats.held_uncertain
     );
+    for (name, (stats, affected)) in &clean {
+        assert_eq!(
+            stats.slowed + stats.held_uncertain,
+            0,
+            "the {name} stream slowed or held the arm at frames {affected:?}"
+        );
+    }
     assert!(
         affected.len() >= FRAMES / 2,
         "only {} of the {FRAMES} occluded frames slowed or held the arm: {affected:?}",

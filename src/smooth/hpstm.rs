@@ -90,7 +90,17 @@ pub struct HpstmConfig {
     /// Factor on every reported covariance: the calibration of the model card next to the model file
     /// (`covariance_calibration.scale` in `hpstm.json`), 1 where the card has none. `None`: read it from the card.
     pub covariance_scale: Option<f64>,
+    /// Weight of the local residual term (see [`RESIDUAL_FRAMES`]): `covariance_calibration.residual_weight` of the
+    /// card where `None`, 0 where the card has none.
+    pub residual_weight: Option<f64>,
 }
+
+/// Frames over which the reported covariance also sees how far the raw input strays from the smoothed pose: the
+/// reported covariance is s·Σ + w·mean(r rᵀ) over the emitted frame and the ones before it (r = raw − smoothed, per
+/// joint). The network's Σ hardly changes where an estimator guesses a hidden limb (a window of wild input looks to
+/// it like a window of noise it has learnt to average); the residual does, at once and in proportion. s and w are
+/// the card's calibration (`training/README.md`).
+pub const RESIDUAL_FRAMES: usize = 7;
 
 impl Default for HpstmConfig {
     fn default() -> Self {
@@ -102,6 +112,7 @@ impl Default for HpstmConfig {
             threads: 1,
             constant_bones: std::env::var_os(FREE_BONES_ENV).is_none(),
             covariance_scale: None,
+            residual_weight: None,
         }
     }
 }
@@ -113,15 +124,23 @@ pub const RAW_COVARIANCE_ENV: &str = "ESFP_HPSTM_RAW_COVARIANCE";
 /// `covariance_calibration.scale`): 1 when there is no card, no such key, or `$ESFP_HPSTM_RAW_COVARIANCE` is set.
 /// Fitted by `training/calibrate.py` so that the 2σ coverage on held-out bodies and noise is near a Gaussian's.
 pub fn card_covariance_scale(model: &Path) -> f64 {
+    card_calibration(model, "scale").unwrap_or(1.0)
+}
+
+/// The card's residual weight (see [`RESIDUAL_FRAMES`]): 0 without a card, key, or with `$ESFP_HPSTM_RAW_COVARIANCE`.
+pub fn card_residual_weight(model: &Path) -> f64 {
+    card_calibration(model, "residual_weight").unwrap_or(0.0)
+}
+
+fn card_calibration(model: &Path, key: &str) -> Option<f64> {
     if std::env::var_os(RAW_COVARIANCE_ENV).is_some() {
-        return 1.0;
+        return None;
     }
     std::fs::read_to_string(model.with_extension("json"))
         .ok()
         .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-        .and_then(|card| card["covariance_calibration"]["scale"].as_f64())
-        .filter(|scale| scale.is_finite() && *scale > 0.0)
-        .unwrap_or(1.0)
+        .and_then(|card| card["covariance_calibration"][key].as_f64())
+        .filter(|value| value.is_finite() && *value >= 0.0)
 }
 
 /// `$ESFP_HPSTM_MODEL`, else the model committed with the crate (`assets/models/hpstm.onnx`).
@@ -211,6 +230,8 @@ pub struct Hpstm {
     /// The first inference error, kept because `push` cannot return one.
     failure: Option<HpstmError>,
     bone_prior: BoneLengthPrior,
+    /// r rᵀ per joint of the last [`RESIDUAL_FRAMES`] emitted frames (r = raw input − smoothed pose).
+    residuals: VecDeque<[Matrix3<f64>; JOINT_COUNT]>,
 }
 
 impl Hpstm {
@@ -227,10 +248,14 @@ impl Hpstm {
         let covariance_scale = config
             .covariance_scale
             .unwrap_or_else(|| card_covariance_scale(&config.model));
+        let residual_weight = config
+            .residual_weight
+            .unwrap_or_else(|| card_residual_weight(&config.model));
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
                 covariance_scale: Some(covariance_scale),
+                residual_weight: Some(residual_weight),
                 ..config
             },
             session,
@@ -245,6 +270,7 @@ impl Hpstm {
             covariances_out: Vec::with_capacity(batch * WINDOW),
             failure: None,
             bone_prior: BoneLengthPrior::default(),
+            residuals: VecDeque::with_capacity(RESIDUAL_FRAMES + 1),
         })
     }
 
@@ -386,6 +412,41 @@ impl Hpstm {
         self.queued_ends.clear();
     }
 
+    /// Adds w·mean(r rᵀ) over the last [`RESIDUAL_FRAMES`] emitted frames to the covariance of the frame being
+    /// emitted (`next_emit`), whose raw input is still in the history (it holds the last [`WINDOW`] frames and no
+    /// frame waits longer than the look-ahead, at most 30).
+    fn add_residual_term(
+        &mut self,
+        pose: &Pose,
+        covariance: &mut [Matrix3<f64>; JOINT_COUNT],
+        weight: f64,
+    ) {
+        let Some(last) = self.last_real_frame() else {
+            return;
+        };
+        let history_start = last + 1 - self.history.len() as u64;
+        let Some(raw) = self
+            .next_emit
+            .checked_sub(history_start)
+            .and_then(|slot| self.history.get(slot as usize))
+        else {
+            return;
+        };
+        let outer: [Matrix3<f64>; JOINT_COUNT] = std::array::from_fn(|j| {
+            let r = raw[j] - pose[j];
+            r * r.transpose()
+        });
+        if self.residuals.len() == RESIDUAL_FRAMES {
+            self.residuals.pop_front();
+        }
+        self.residuals.push_back(outer);
+        let n = self.residuals.len() as f64;
+        for (j, sigma) in covariance.iter_mut().enumerate() {
+            let sum: Matrix3<f64> = self.residuals.iter().map(|frame| frame[j]).sum();
+            *sigma += sum * (weight / n);
+        }
+    }
+
     /// Emits every pending frame with index ≤ `frame`.
     fn emit_through(&mut self, frame: u64, out: &mut Vec<SmoothedFrame>) {
         while self.next_emit <= frame {
@@ -414,6 +475,10 @@ impl Hpstm {
                         for sigma in covariance.iter_mut() {
                             *sigma *= scale;
                         }
+                    }
+                    let weight = self.config.residual_weight.unwrap_or(0.0);
+                    if weight > 0.0 {
+                        self.add_residual_term(&pose, &mut covariance, weight);
                     }
                     SmoothedFrame {
                         index: self.next_emit,
@@ -492,6 +557,7 @@ impl Smoother for Hpstm {
         self.queued_ends.clear();
         self.failure = None;
         self.bone_prior.clear();
+        self.residuals.clear();
     }
 }
 
