@@ -82,6 +82,7 @@ fn the_smoother_applies_the_cards_covariance_calibration() {
         let mut smoother = Hpstm::new(HpstmConfig {
             covariance_scale,
             residual_weight,
+            residual_floor_m2: Some(0.0),
             ..HpstmConfig::default()
         })
         .expect("the committed model loads");

@@ -93,13 +93,18 @@ pub struct HpstmConfig {
     /// Weight of the local residual term (see [`RESIDUAL_FRAMES`]): `covariance_calibration.residual_weight` of the
     /// card where `None`, 0 where the card has none.
     pub residual_weight: Option<f64>,
+    /// τ of [`RESIDUAL_FRAMES`], m²: `covariance_calibration.residual_floor_m2` of the card where `None`.
+    pub residual_floor_m2: Option<f64>,
 }
 
-/// Frames over which the reported covariance also sees how far the raw input strays from the smoothed pose: the
-/// reported covariance is s·Σ + w·mean(r rᵀ) over the emitted frame and the ones before it (r = raw − smoothed, per
-/// joint). The network's Σ hardly changes where an estimator guesses a hidden limb (a window of wild input looks to
-/// it like a window of noise it has learnt to average); the residual does, at once and in proportion. s and w are
-/// the card's calibration (`training/README.md`).
+/// Frames over which the reported covariance also sees how far the raw input strays from the smoothed pose. With
+/// e = the median of |r|² over the emitted frame and the ones before it (r = raw − smoothed, per joint: the median,
+/// so that a one- or two-frame glitch such as a left/right swap, which the smoother already ignores, does not
+/// count), the reported covariance is s·Σ + w·max(0, e − τ)/3·I: only residual energy beyond what ordinary estimator
+/// noise gives (τ) counts, so the calibration s of ordinary noise stands, while a limb the estimator guesses — whose input jumps
+/// by 10-20 cm from frame to frame — raises the uncertainty at once and in proportion (the network's Σ hardly moves
+/// there: a window of wild input looks to it like noise it has learnt to average). s, w and τ are the card's
+/// calibration (`covariance_calibration`: `scale`, `residual_weight`, `residual_floor_m2`).
 pub const RESIDUAL_FRAMES: usize = 7;
 
 impl Default for HpstmConfig {
@@ -113,6 +118,7 @@ impl Default for HpstmConfig {
             constant_bones: std::env::var_os(FREE_BONES_ENV).is_none(),
             covariance_scale: None,
             residual_weight: None,
+            residual_floor_m2: None,
         }
     }
 }
@@ -130,6 +136,11 @@ pub fn card_covariance_scale(model: &Path) -> f64 {
 /// The card's residual weight (see [`RESIDUAL_FRAMES`]): 0 without a card, key, or with `$ESFP_HPSTM_RAW_COVARIANCE`.
 pub fn card_residual_weight(model: &Path) -> f64 {
     card_calibration(model, "residual_weight").unwrap_or(0.0)
+}
+
+/// The card's residual floor τ (see [`RESIDUAL_FRAMES`]), m²; 0 without one.
+pub fn card_residual_floor_m2(model: &Path) -> f64 {
+    card_calibration(model, "residual_floor_m2").unwrap_or(0.0)
 }
 
 fn card_calibration(model: &Path, key: &str) -> Option<f64> {
@@ -251,11 +262,15 @@ impl Hpstm {
         let residual_weight = config
             .residual_weight
             .unwrap_or_else(|| card_residual_weight(&config.model));
+        let residual_floor_m2 = config
+            .residual_floor_m2
+            .unwrap_or_else(|| card_residual_floor_m2(&config.model));
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
                 covariance_scale: Some(covariance_scale),
                 residual_weight: Some(residual_weight),
+                residual_floor_m2: Some(residual_floor_m2),
                 ..config
             },
             session,
@@ -412,8 +427,7 @@ impl Hpstm {
         self.queued_ends.clear();
     }
 
-    /// Adds w·mean(r rᵀ) over the last [`RESIDUAL_FRAMES`] emitted frames to the covariance of the frame being
-    /// emitted (`next_emit`), whose raw input is still in the history (it holds the last [`WINDOW`] frames and no
+    /// Adds the residual term of [`RESIDUAL_FRAMES`] to the covariance of the frame being emitted (`next_emit`), whose raw input is still in the history (it holds the last [`WINDOW`] frames and no
     /// frame waits longer than the look-ahead, at most 30).
     fn add_residual_term(
         &mut self,
@@ -440,10 +454,15 @@ impl Hpstm {
             self.residuals.pop_front();
         }
         self.residuals.push_back(outer);
-        let n = self.residuals.len() as f64;
+        let floor = self.config.residual_floor_m2.unwrap_or(0.0);
+        let mut energies = Vec::with_capacity(RESIDUAL_FRAMES);
         for (j, sigma) in covariance.iter_mut().enumerate() {
-            let sum: Matrix3<f64> = self.residuals.iter().map(|frame| frame[j]).sum();
-            *sigma += sum * (weight / n);
+            energies.clear();
+            energies.extend(self.residuals.iter().map(|frame| frame[j].trace()));
+            energies.sort_by(f64::total_cmp);
+            let energy = energies[energies.len() / 2];
+            let excess = (energy - floor).max(0.0);
+            *sigma += Matrix3::identity() * (weight * excess / 3.0);
         }
     }
 
