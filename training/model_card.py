@@ -19,6 +19,7 @@ def main():
     parser.add_argument("--eval", type=Path, nargs="*", default=[],
                         help="esfp eval JSON reports to embed (with the command that produced them)")
     parser.add_argument("--eval-command", action="append", default=[])
+    parser.add_argument("--name", default="hpstm", help="the model's file stem under assets/models")
     parser.add_argument("--extra", type=Path, help="JSON object merged into the card (results, calibration)")
     args = parser.parse_args()
     checkpoint = torch.load(args.run / "final.pt")
@@ -26,8 +27,8 @@ def main():
     onnx_path = args.run / "hpstm.onnx"
     data_meta = json.loads((args.run.parent / "data" / "train.json").read_text())
     card = {
-        "name": "hpstm",
-        "file": "hpstm.onnx",
+        "name": args.name,
+        "file": args.name + ".onnx",
         "sha256": hashlib.sha256(onnx_path.read_bytes()).hexdigest(),
         "bytes": onnx_path.stat().st_size,
         "window_frames": WINDOW,
