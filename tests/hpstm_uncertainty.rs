@@ -1,4 +1,4 @@
-//! Filtering that acts: with the committed model and its calibrated covariance (assets/models/hpstm.json), the
+//! Filtering that acts: with `hpstm-bodies` and its calibrated covariance (assets/models/hpstm-bodies.json), the
 //! retargeter's default slow/hold thresholds slow or hold the arm while the right arm's estimate is bad — a second
 //! in which the arm is hidden and the estimator guesses it — and never on a clean stream, neither noise-free nor
 //! with the estimator's ordinary noise (the `blazepose` profile).
@@ -16,6 +16,12 @@ use esfp::smooth::smooth_clip;
 use nalgebra::Vector3;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+
+/// The model whose calibrated covariance the retargeter's thresholds were derived from (its card beside it).
+const MODEL: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/assets/models/hpstm-bodies.onnx"
+);
 
 /// The occluded second: frames [START, START + 30) at 30 fps.
 const START: usize = 100;
@@ -56,8 +62,11 @@ fn arm_trace(frame: &esfp::smooth::SmoothedFrame) -> f64 {
 /// The retargeter's counts over a stream smoothed by the committed model, one tick per frame, and the frames that
 /// slowed or held the arm.
 fn follow(frames: &[Pose]) -> (RetargetStats, Vec<usize>) {
-    let mut smoother = Hpstm::new(HpstmConfig::default())
-        .expect("the committed model loads (assets/models/hpstm.onnx)");
+    let mut smoother = Hpstm::new(HpstmConfig {
+        model: MODEL.into(),
+        ..HpstmConfig::default()
+    })
+    .expect("the committed model loads (assets/models/hpstm-bodies.onnx)");
     let smoothed = smooth_clip(&mut smoother, frames);
     let traces: Vec<f64> = smoothed.iter().map(arm_trace).collect();
     let inside = traces[START..START + FRAMES]

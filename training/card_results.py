@@ -2,10 +2,11 @@
 
 Usage: card_results.py --results DIR [--baseline DIR] --out extra.json
 
-DIR holds the reports `eval_all.sh`-style runs wrote (NAME.json, NAME.cmd with the command line):
+DIR holds the reports `esfp eval` runs wrote (NAME.json, NAME.cmd with the command line):
 a_test_complex, a_test_blazepose (a: Bandai test performers), b_cmu_complex, b_cmu_blazepose, b_demo_complex,
 b_demo_blazepose (b: cross-skeleton), c_video (c: real video, no ground truth), d_prior_test_complex (d: the linear
-prior alone). Coverage (e) is read from the (a) and (b) reports. The targets are the ones the project set for
+prior alone), v_validation_* (the calibration's own runs). Coverage (e) is read from the (a) and (b) reports, or from
+e_a_test_* where the covariance was measured again after its calibration changed. The targets are the ones the project set for
 making an hpstm variant the default; each is reported with the numbers it compares, met or not.
 """
 
@@ -39,7 +40,8 @@ def main():
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     names = ["a_test_complex", "a_test_blazepose", "b_cmu_complex", "b_cmu_blazepose", "b_demo_complex",
-             "b_demo_blazepose", "c_video", "d_prior_test_complex", "d_prior_b_cmu_complex"]
+             "b_demo_blazepose", "c_video", "d_prior_test_complex", "d_prior_b_cmu_complex", "e_a_test_complex",
+             "e_a_test_blazepose", "v_validation_complex", "v_validation_blazepose"]
     results = {n: r for n in names if (r := load(args.results, n)) is not None}
     checks = []
 
@@ -84,8 +86,11 @@ def main():
     coverage = {}
     for name in ("a_test_complex", "a_test_blazepose", "b_cmu_complex", "b_cmu_blazepose", "b_demo_complex",
                  "b_demo_blazepose"):
-        if name in results:
-            coverage[name] = {m["name"]: m["covariance"] for m in results[name]["report"]["methods"]
+        # e_NAME: a later run of the same set for the covariance alone (the calibrated smoother as committed;
+        # the other columns of NAME do not depend on the covariance).
+        source = f"e_{name}" if f"e_{name}" in results else name
+        if source in results:
+            coverage[name] = {m["name"]: m["covariance"] for m in results[source]["report"]["methods"]
                               if m.get("covariance")}
             h = coverage[name].get("hpstm")
             if h:

@@ -459,6 +459,9 @@ impl Hpstm {
         for (j, sigma) in covariance.iter_mut().enumerate() {
             energies.clear();
             energies.extend(self.residuals.iter().map(|frame| frame[j].trace()));
+            // Until the stream has RESIDUAL_FRAMES frames the missing ones count as quiet, so a glitch in the
+            // first frames (where a median of one or two would be the glitch itself) does not count either.
+            energies.resize(RESIDUAL_FRAMES, 0.0);
             energies.sort_by(f64::total_cmp);
             let energy = energies[energies.len() / 2];
             let excess = (energy - floor).max(0.0);
