@@ -1,5 +1,6 @@
 //! Motion clips: 24 SMPL joints per frame in metres, in the body frame, at a known frame rate; BVH loading for the
-//! three rigs of the shared data ([`rigs`]), and the dataset splits ([`dataset`]).
+//! three rigs of the shared data ([`rigs`]) and for any other humanoid rig by name aliases and the hierarchy
+//! ([`humanoid`]: cgspeed and ASF-converted CMU, Mixamo, SMPL-named, ...), and the dataset splits ([`dataset`]).
 //!
 //! Body frame: x forward, y left (the performer's left), z up, right-handed, metres. A loaded clip is turned about
 //! z and shifted so that at its first frame the pelvis is above the origin and the performer faces +x (forward =
@@ -7,6 +8,7 @@
 
 pub mod bvh;
 pub mod dataset;
+pub mod humanoid;
 pub mod procedural;
 pub mod rigs;
 
@@ -42,6 +44,12 @@ pub enum MotionError {
         file: PathBuf,
         rig: &'static str,
         joint: &'static str,
+    },
+    #[error("{}: cannot map the skeleton onto SMPL-24: no joint found for {missing} (the file's joints: {joints})", file.display())]
+    Unmappable {
+        file: PathBuf,
+        missing: String,
+        joints: String,
     },
     #[error("{}: the clip has no frames", file.display())]
     Empty { file: PathBuf },
@@ -139,20 +147,33 @@ pub fn load_bvh(path: &Path) -> Result<Clip, MotionError> {
 /// Converts a parsed BVH to an SMPL-24 clip in the body frame at [`TARGET_FPS`].
 pub fn clip_from_bvh(bvh: &bvh::Bvh) -> Result<Clip, MotionError> {
     let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
-    let rig = Rig::detect(&names).ok_or_else(|| MotionError::UnknownRig {
-        file: bvh.path.clone(),
-        first_joints: names.iter().take(6).copied().collect::<Vec<_>>().join(", "),
-    })?;
+    // The rigs of the shared data keep their tables (their in-between joints are chosen so every SMPL bone keeps
+    // its length); any other humanoid goes through the alias-and-hierarchy map.
+    let (sources, scale, z_up) = match Rig::detect(&names) {
+        Some(rig) => (
+            rigs::resolve(rig, |name| bvh.joint(name), &bvh.path)?,
+            rig.metres_per_unit(),
+            false,
+        ),
+        None => {
+            let map = humanoid::map(bvh)?;
+            (map.sources, map.metres_per_unit, map.z_up)
+        }
+    };
     if bvh.frames.is_empty() {
         return Err(MotionError::Empty {
             file: bvh.path.clone(),
         });
     }
-    let sources = rigs::resolve(rig, |name| bvh.joint(name), &bvh.path)?;
-    let scale = rig.metres_per_unit();
-    // Every rig here is Y-up with the performer's left along +X when facing +Z: (X, Y, Z) ↦ (Z, X, Y) is a
-    // proper rotation into x forward, y left, z up. The heading is fixed from the hips afterwards anyway.
-    let to_z_up = |v: Vector3<f64>| Vector3::new(v.z, v.x, v.y) * scale;
+    // Y-up files (all rigs of the shared data, Mixamo, CMU): (X, Y, Z) ↦ (Z, X, Y) is a proper rotation into
+    // x forward, y left, z up; Z-up files are already up. The heading is fixed from the hips afterwards anyway.
+    let to_z_up = |v: Vector3<f64>| {
+        if z_up {
+            v * scale
+        } else {
+            Vector3::new(v.z, v.x, v.y) * scale
+        }
+    };
     let mut frames: Vec<Pose> = bvh
         .frames
         .iter()

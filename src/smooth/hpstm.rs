@@ -87,7 +87,25 @@ pub struct HpstmConfig {
     pub threads: usize,
     /// Re-impose one skeleton (the running mean of the windows' bone lengths) on every fused pose.
     pub constant_bones: bool,
+    /// Factor on every reported covariance: the calibration of the model card next to the model file
+    /// (`covariance_calibration.scale` in `hpstm.json`), 1 where the card has none. `None`: read it from the card.
+    pub covariance_scale: Option<f64>,
+    /// Weight of the local residual term (see [`RESIDUAL_FRAMES`]): `covariance_calibration.residual_weight` of the
+    /// card where `None`, 0 where the card has none.
+    pub residual_weight: Option<f64>,
+    /// τ of [`RESIDUAL_FRAMES`], m²: `covariance_calibration.residual_floor_m2` of the card where `None`.
+    pub residual_floor_m2: Option<f64>,
 }
+
+/// Frames over which the reported covariance also sees how far the raw input strays from the smoothed pose. With
+/// e = the median of |r|² over the emitted frame and the ones before it (r = raw − smoothed, per joint: the median,
+/// so that a one- or two-frame glitch such as a left/right swap, which the smoother already ignores, does not
+/// count), the reported covariance is s·Σ + w·max(0, e − τ)/3·I: only residual energy beyond what ordinary estimator
+/// noise gives (τ) counts, so the calibration s of ordinary noise stands, while a limb the estimator guesses — whose input jumps
+/// by 10-20 cm from frame to frame — raises the uncertainty at once and in proportion (the network's Σ hardly moves
+/// there: a window of wild input looks to it like noise it has learnt to average). s, w and τ are the card's
+/// calibration (`covariance_calibration`: `scale`, `residual_weight`, `residual_floor_m2`).
+pub const RESIDUAL_FRAMES: usize = 7;
 
 impl Default for HpstmConfig {
     fn default() -> Self {
@@ -98,8 +116,42 @@ impl Default for HpstmConfig {
             batch_windows: 1,
             threads: 1,
             constant_bones: std::env::var_os(FREE_BONES_ENV).is_none(),
+            covariance_scale: None,
+            residual_weight: None,
+            residual_floor_m2: None,
         }
     }
+}
+
+/// Environment variable: when set, covariances are reported as the model gives them (the calibration's ablation).
+pub const RAW_COVARIANCE_ENV: &str = "ESFP_HPSTM_RAW_COVARIANCE";
+
+/// The covariance calibration of the model card beside `model` (`X.onnx` → `X.json`, key
+/// `covariance_calibration.scale`): 1 when there is no card, no such key, or `$ESFP_HPSTM_RAW_COVARIANCE` is set.
+/// Fitted by `training/calibrate.py` so that the 2σ coverage on held-out bodies and noise is near a Gaussian's.
+pub fn card_covariance_scale(model: &Path) -> f64 {
+    card_calibration(model, "scale").unwrap_or(1.0)
+}
+
+/// The card's residual weight (see [`RESIDUAL_FRAMES`]): 0 without a card, key, or with `$ESFP_HPSTM_RAW_COVARIANCE`.
+pub fn card_residual_weight(model: &Path) -> f64 {
+    card_calibration(model, "residual_weight").unwrap_or(0.0)
+}
+
+/// The card's residual floor τ (see [`RESIDUAL_FRAMES`]), m²; 0 without one.
+pub fn card_residual_floor_m2(model: &Path) -> f64 {
+    card_calibration(model, "residual_floor_m2").unwrap_or(0.0)
+}
+
+fn card_calibration(model: &Path, key: &str) -> Option<f64> {
+    if std::env::var_os(RAW_COVARIANCE_ENV).is_some() {
+        return None;
+    }
+    std::fs::read_to_string(model.with_extension("json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .and_then(|card| card["covariance_calibration"][key].as_f64())
+        .filter(|value| value.is_finite() && *value >= 0.0)
 }
 
 /// `$ESFP_HPSTM_MODEL`, else the model committed with the crate (`assets/models/hpstm.onnx`).
@@ -189,6 +241,8 @@ pub struct Hpstm {
     /// The first inference error, kept because `push` cannot return one.
     failure: Option<HpstmError>,
     bone_prior: BoneLengthPrior,
+    /// r rᵀ per joint of the last [`RESIDUAL_FRAMES`] emitted frames (r = raw input − smoothed pose).
+    residuals: VecDeque<[Matrix3<f64>; JOINT_COUNT]>,
 }
 
 impl Hpstm {
@@ -202,9 +256,21 @@ impl Hpstm {
         }
         let session = load_session(&config.model, config.threads.max(1))?;
         let batch = config.batch_windows.max(1);
+        let covariance_scale = config
+            .covariance_scale
+            .unwrap_or_else(|| card_covariance_scale(&config.model));
+        let residual_weight = config
+            .residual_weight
+            .unwrap_or_else(|| card_residual_weight(&config.model));
+        let residual_floor_m2 = config
+            .residual_floor_m2
+            .unwrap_or_else(|| card_residual_floor_m2(&config.model));
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
+                covariance_scale: Some(covariance_scale),
+                residual_weight: Some(residual_weight),
+                residual_floor_m2: Some(residual_floor_m2),
                 ..config
             },
             session,
@@ -219,6 +285,7 @@ impl Hpstm {
             covariances_out: Vec::with_capacity(batch * WINDOW),
             failure: None,
             bone_prior: BoneLengthPrior::default(),
+            residuals: VecDeque::with_capacity(RESIDUAL_FRAMES + 1),
         })
     }
 
@@ -360,6 +427,48 @@ impl Hpstm {
         self.queued_ends.clear();
     }
 
+    /// Adds the residual term of [`RESIDUAL_FRAMES`] to the covariance of the frame being emitted (`next_emit`), whose raw input is still in the history (it holds the last [`WINDOW`] frames and no
+    /// frame waits longer than the look-ahead, at most 30).
+    fn add_residual_term(
+        &mut self,
+        pose: &Pose,
+        covariance: &mut [Matrix3<f64>; JOINT_COUNT],
+        weight: f64,
+    ) {
+        let Some(last) = self.last_real_frame() else {
+            return;
+        };
+        let history_start = last + 1 - self.history.len() as u64;
+        let Some(raw) = self
+            .next_emit
+            .checked_sub(history_start)
+            .and_then(|slot| self.history.get(slot as usize))
+        else {
+            return;
+        };
+        let outer: [Matrix3<f64>; JOINT_COUNT] = std::array::from_fn(|j| {
+            let r = raw[j] - pose[j];
+            r * r.transpose()
+        });
+        if self.residuals.len() == RESIDUAL_FRAMES {
+            self.residuals.pop_front();
+        }
+        self.residuals.push_back(outer);
+        let floor = self.config.residual_floor_m2.unwrap_or(0.0);
+        let mut energies = Vec::with_capacity(RESIDUAL_FRAMES);
+        for (j, sigma) in covariance.iter_mut().enumerate() {
+            energies.clear();
+            energies.extend(self.residuals.iter().map(|frame| frame[j].trace()));
+            // Until the stream has RESIDUAL_FRAMES frames the missing ones count as quiet, so a glitch in the
+            // first frames (where a median of one or two would be the glitch itself) does not count either.
+            energies.resize(RESIDUAL_FRAMES, 0.0);
+            energies.sort_by(f64::total_cmp);
+            let energy = energies[energies.len() / 2];
+            let excess = (energy - floor).max(0.0);
+            *sigma += Matrix3::identity() * (weight * excess / 3.0);
+        }
+    }
+
     /// Emits every pending frame with index ≤ `frame`.
     fn emit_through(&mut self, frame: u64, out: &mut Vec<SmoothedFrame>) {
         while self.next_emit <= frame {
@@ -383,6 +492,16 @@ impl Hpstm {
                         }
                         _ => fused,
                     };
+                    let scale = self.config.covariance_scale.unwrap_or(1.0);
+                    if scale != 1.0 {
+                        for sigma in covariance.iter_mut() {
+                            *sigma *= scale;
+                        }
+                    }
+                    let weight = self.config.residual_weight.unwrap_or(0.0);
+                    if weight > 0.0 {
+                        self.add_residual_term(&pose, &mut covariance, weight);
+                    }
                     SmoothedFrame {
                         index: self.next_emit,
                         pose,
@@ -460,6 +579,7 @@ impl Smoother for Hpstm {
         self.queued_ends.clear();
         self.failure = None;
         self.bone_prior.clear();
+        self.residuals.clear();
     }
 }
 
