@@ -72,7 +72,7 @@ fn the_smoother_applies_the_cards_covariance_calibration() {
         .expect("the card holds covariance_calibration.scale");
     let weight = calibration["residual_weight"].as_f64().unwrap_or(0.0);
     if std::env::var_os("ESFP_HPSTM_MODEL").is_some() {
-        eprintln!("SKIPPED: ESFP_HPSTM_MODEL points the smoother at another model than the card's");
+        crate::util::skip("ESFP_HPSTM_MODEL points the smoother at another model than the card's");
         return;
     }
     assert_eq!(card_covariance_scale(&default_model_path()), scale);
