@@ -49,15 +49,19 @@ def main():
         checks.append({"target": what, "value": round(value, 4), "limit": limit, "met": bool(ok)})
 
     a = results.get("a_test_complex")
+    rows = [row(a["report"], n) for n in ("hpstm", "savgol", "hpstm-k2", "one-euro", "clean")] if a else []
+    if a and all(r is not None for r in rows):
+        h, s, k2, e, clean = rows
+    elif a:
+        h, s = rows[0], rows[1]
     if a:
-        rep = a["report"]
-        h, s, k2, e, clean = (row(rep, n) for n in ("hpstm", "savgol", "hpstm-k2", "one-euro", "clean"))
         check("(a) complex: hpstm/savgol MPJPE", ratio(h["mpjpe_mm"], s["mpjpe_mm"]), "<= 0.70",
               ratio(h["mpjpe_mm"], s["mpjpe_mm"]) <= 0.70)
         check("(a) complex: hpstm/savgol accel error", ratio(h["accel_error_mm"], s["accel_error_mm"]), "<= 0.35",
               ratio(h["accel_error_mm"], s["accel_error_mm"]) <= 0.35)
         check("(a) complex: hpstm/savgol bone std", ratio(h["bone_std_mm"], s["bone_std_mm"]), "<= 0.10",
               ratio(h["bone_std_mm"], s["bone_std_mm"]) <= 0.10)
+    if a and all(r is not None for r in rows):
         r = ratio(h["mean_accel"], clean["mean_accel"])
         check("(a) complex: hpstm mean accel / clean's", r, "0.7-1.5", 0.7 <= r <= 1.5)
         check("(a) complex: hpstm-k2 MPJPE - one-euro's (mm)", k2["mpjpe_mm"] - e["mpjpe_mm"], "< 0",

@@ -1,0 +1,1 @@
+ESFP_HPSTM_BATCH=32 ESFP_HPSTM_MODEL=hpstm-bodies-prior.onnx esfp eval --clips ../shared/data/mocap/cmu/cmu_01_01_raw31.bvh --profile complex --methods savgol,hpstm --threads 2 --json d_prior_b_cmu_complex.json
