@@ -61,7 +61,35 @@ fn max_difference(a: &[Pose], b: &[Pose]) -> f64 {
 
 #[test]
 fn raw_window_outputs_match_pytorch() {
-    let fixture = fixture();
+    check_raw_windows(&fixture(), smoother(FULL_LOOKAHEAD, Fusion::Precision, 1));
+}
+
+/// The second committed model (trained on drawn bodies) against its own fixture, written by make_fixtures.py from
+/// the checkpoint behind assets/models/hpstm-bodies.onnx.
+#[test]
+fn the_bodies_models_raw_window_outputs_match_pytorch() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/hpstm_bodies_parity.json"
+    );
+    let fixture: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let model = Hpstm::new(HpstmConfig {
+        model: concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/assets/models/hpstm-bodies.onnx"
+        )
+        .into(),
+        constant_bones: false,
+        covariance_scale: Some(1.0),
+        residual_weight: Some(0.0),
+        ..HpstmConfig::default()
+    })
+    .expect("assets/models/hpstm-bodies.onnx loads");
+    check_raw_windows(&fixture, model);
+}
+
+fn check_raw_windows(fixture: &serde_json::Value, mut model: Hpstm) {
     let tolerance = fixture["tolerance_m"].as_f64().unwrap();
     let noisy = poses(&fixture["noisy_m"]);
     let ends: Vec<usize> = fixture["raw_windows"]["ends"]
@@ -80,7 +108,6 @@ fn raw_window_outputs_match_pytorch() {
         })
         .collect();
     let views: Vec<&[Pose]> = windows.iter().map(Vec::as_slice).collect();
-    let mut model = smoother(FULL_LOOKAHEAD, Fusion::Precision, 1);
     let predictions = model.predict_windows(&views).unwrap();
     let expected_joints = fixture["raw_windows"]["joints_m"].as_array().unwrap();
     let expected_covariance = fixture["raw_windows"]["covariance_m2"].as_array().unwrap();
