@@ -1,16 +1,13 @@
 //! `esfp eval` and `esfp dataset export` end to end on small inputs.
 
 use std::path::Path;
-use std::process::Command;
 
 const SUBSET: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../shared/data/mocap/bandai_namco/ds2_normal_subset"
 );
 
-fn esfp() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_esfp"))
-}
+use crate::util::esfp;
 
 #[test]
 fn eval_writes_the_report_schema_and_ranks_savgol_below_noisy() {

@@ -2,7 +2,6 @@
 
 use std::ffi::OsString;
 use std::path::Path;
-use std::process::Command;
 
 use esfp::estimate::joints_file::{self, JointsFile, JointsMeta};
 use esfp::estimate::{EstimatedFrame, PoseEstimate};
@@ -10,9 +9,7 @@ use esfp::pipeline::human_from_camera;
 use esfp::skeleton::{JOINT_COUNT, joint};
 use nalgebra::Vector3;
 
-fn esfp() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_esfp"))
-}
+use crate::util::esfp;
 
 /// Two seconds of a right arm reaching forward and back, performer 3 m from the camera, one frame without a pose.
 fn write_joints(path: &Path) {

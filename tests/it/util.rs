@@ -1,42 +1,11 @@
-//! Helpers every test module shares: the binary under test, the shared data folder, and the one rule for a
-//! missing input. On a user's clone without `../shared` or the installed models a test skips with a loud message;
-//! under `ESFP_REQUIRE_DATA=1` (which `.ci/run` sets: CI always has both) the same skip is a failure naming what
+//! Helpers every test module shares: the binary under test and the one rule for a missing input. On a user's
+//! clone without `../shared` or the installed models a test skips with a loud message; under `ESFP_REQUIRE_DATA=1` (which `.ci/run` sets: CI always has both) the same skip is a failure naming what
 //! is missing, so nothing passes in CI by skipping.
-#![allow(dead_code)]
-
-use std::path::{Path, PathBuf};
 use std::process::Command;
-
-/// `../shared/data` next to the repository.
-pub const SHARED_DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data");
 
 /// The `esfp` binary that this test run built.
 pub fn esfp() -> Command {
     Command::new(env!("CARGO_BIN_EXE_esfp"))
-}
-
-/// A path under `../shared/data`, or `None` after [`skip`] when it is not there.
-pub fn shared(relative: &str) -> Option<PathBuf> {
-    let path = Path::new(SHARED_DATA).join(relative);
-    if path.exists() {
-        Some(path)
-    } else {
-        skip(&format!("{} is missing", path.display()));
-        None
-    }
-}
-
-/// An installed model file (scripts/setup), or `None` after [`skip`] when it is not there.
-pub fn model(name: &str) -> Option<PathBuf> {
-    match esfp::native::model_file(name) {
-        Ok(path) => Some(path),
-        Err(error) => {
-            skip(&format!(
-                "the model {name} is missing ({error}; run scripts/setup)"
-            ));
-            None
-        }
-    }
 }
 
 /// Says loudly that a test did not run, or fails it when the environment promises everything is there.
