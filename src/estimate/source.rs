@@ -40,7 +40,7 @@ pub enum SourceError {
     EmptyFolder { path: PathBuf },
     #[error("{}: cannot decode the image: {message}", path.display())]
     Image { path: PathBuf, message: String },
-    #[error("camera {index}: {message}")]
+    #[error("camera {index} (/dev/video{index} on Linux): {message}")]
     Camera { index: u32, message: String },
     #[error("{what}")]
     Unsupported { what: String },

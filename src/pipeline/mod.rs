@@ -338,6 +338,10 @@ pub struct RunSummary {
     /// The smoother's look-ahead, frames (`None` for one that needs the whole stream), and in ms at `source_fps`.
     pub lookahead_frames: Option<u64>,
     pub lookahead_ms: f64,
+    /// The estimator's compute time per frame (frames with a pose; 0 for inputs that are not estimated), ms:
+    /// the part of `latency_ms_*` beyond the look-ahead that the model itself takes.
+    pub estimate_ms_p50: f64,
+    pub estimate_ms_p95: f64,
     pub source_fps: f64,
     pub smoother: String,
     /// Live sources: frames a newer one replaced before the estimator got to them.

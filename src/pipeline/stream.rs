@@ -37,6 +37,7 @@ use crate::pipeline::{
     percentile,
 };
 use crate::retarget::{RetargetStats, Retargeter};
+use crate::skeleton::Pose;
 use crate::smooth::{Smoother, WHOLE_STREAM};
 
 /// Live-safety settings (`[live]`).
@@ -263,6 +264,13 @@ const HOME_SETTLE_S: f64 = 0.5;
 const STATUS_EVERY_S: f64 = 0.25;
 
 /// Pushes a source's frames through the smoother into `to_loop`, until the end, a failure or `stop`.
+///
+/// Live, the estimator may skip source frames it could not keep up with. The smoother's look-ahead is counted in
+/// frames at the source's rate, so feeding it only the estimated frames would stretch its look-ahead (and the
+/// latency) by the drop factor: 7 frames at 24 fps are 292 ms, 7 estimated frames at 11 fps are 640 ms. The
+/// skipped frames are therefore filled in on the source's frame grid, linearly between the estimates on either
+/// side, before the newer estimate is pushed; those fill-ins drive the smoother only and never reach the command
+/// loop. A frame is emitted once an estimate at or beyond its look-ahead exists, wherever the drops fell.
 fn run_upstream(
     source: &mut dyn PoseSource,
     mut smoother: Option<Box<dyn Smoother>>,
@@ -270,15 +278,18 @@ fn run_upstream(
     stop: &AtomicBool,
     stall_s: f64,
 ) {
+    let fill_skipped = source.is_live();
     let mut previous_time_s: Option<f64> = None;
-    // Frames pushed into the smoother and not yet emitted, oldest first.
-    let mut pending: VecDeque<StreamFrame> = VecDeque::new();
+    // Frames pushed into the smoother and not yet emitted, oldest first; `None` for a filled-in skipped frame.
+    let mut pending: VecDeque<Option<StreamFrame>> = VecDeque::new();
+    // The last estimate pushed into the smoother since its last reset: its index and pose.
+    let mut last_pushed: Option<(u64, Pose)> = None;
     let mut out = Vec::new();
-    let forward = |pending: &mut VecDeque<StreamFrame>,
+    let forward = |pending: &mut VecDeque<Option<StreamFrame>>,
                    out: &mut Vec<crate::smooth::SmoothedFrame>|
      -> bool {
         for smoothed in out.drain(..) {
-            let Some(mut frame) = pending.pop_front() else {
+            let Some(Some(mut frame)) = pending.pop_front() else {
                 continue;
             };
             frame.frame = Some(HumanFrame {
@@ -337,11 +348,27 @@ fn run_upstream(
             }
             pending.clear();
             smoother.reset();
+            last_pushed = None;
         }
         match (smoother.as_mut(), frame.raw.as_ref()) {
             (Some(smoother), Some(raw)) => {
                 let pose = raw.joints_in_human;
-                pending.push_back(frame);
+                if fill_skipped
+                    && let Some((last_index, last_pose)) = last_pushed.as_ref()
+                    && frame.index > last_index + 1
+                {
+                    let span = (frame.index - last_index) as f64;
+                    for skipped in last_index + 1..frame.index {
+                        let fraction = (skipped - last_index) as f64 / span;
+                        let filled: Pose = std::array::from_fn(|j| {
+                            last_pose[j] + (pose[j] - last_pose[j]) * fraction
+                        });
+                        pending.push_back(None);
+                        smoother.push(&filled, &mut out);
+                    }
+                }
+                last_pushed = Some((frame.index, pose));
+                pending.push_back(Some(frame));
                 smoother.push(&pose, &mut out);
                 // The smoother's contract is one output per input in order; more outputs than inputs would be
                 // a broken method, and are dropped rather than attributed to the wrong frames.
@@ -357,6 +384,7 @@ fn run_upstream(
                 }
                 pending.clear();
                 smoother.reset();
+                last_pushed = None;
                 if to_loop.send(Upstream::Frame(frame)).is_err() {
                     return;
                 }
@@ -383,6 +411,8 @@ struct FrameBuffer {
     with_pose: u64,
     /// Highest index received + 1.
     count: u64,
+    /// The estimator's compute time of each frame with a pose, ms (sources that estimate).
+    estimate_ms: Vec<f64>,
     last_arrival: Option<Instant>,
 }
 
@@ -392,6 +422,9 @@ impl FrameBuffer {
             Upstream::Frame(frame) => {
                 self.received += 1;
                 self.with_pose += u64::from(frame.raw.is_some());
+                if frame.raw.is_some() && frame.estimate_ms > 0.0 {
+                    self.estimate_ms.push(frame.estimate_ms);
+                }
                 self.count = self.count.max(frame.index + 1);
                 self.last_arrival = Some(Instant::now());
                 if let Some(on_frame) = hooks.on_frame.as_mut() {
@@ -957,6 +990,9 @@ fn command_loop(
     summary.latency_ms_p95 = percentile(&latencies_ms, 0.95);
     summary.latency_ms_max = latencies_ms.last().copied().unwrap_or(0.0);
     summary.latency_samples = latencies_ms.len() as u64;
+    buffer.estimate_ms.sort_by(f64::total_cmp);
+    summary.estimate_ms_p50 = percentile(&buffer.estimate_ms, 0.5);
+    summary.estimate_ms_p95 = percentile(&buffer.estimate_ms, 0.95);
     summary.mapping = mapping_trace.summary(retargeter.reach(), retargeter.workspace());
     if summary.stall_stopped {
         // The safe stop (the caller's) comes next; nothing else is sent.
@@ -1007,5 +1043,133 @@ pub(crate) fn stop_on_fault(
             timeout_s: config.session.stream.reply_timeout_s,
         }),
         _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A live source that delivers only the listed indices of a 24 fps stream (the rest were "dropped").
+    struct Skipping {
+        indices: VecDeque<u64>,
+    }
+
+    impl PoseSource for Skipping {
+        fn next_frame(&mut self) -> Result<Option<SourceFrame>, PoseSourceError> {
+            Ok(self.indices.pop_front().map(|index| SourceFrame {
+                index,
+                time_s: index as f64 / 24.0,
+                available: Instant::now(),
+                frame: Some(HumanFrame {
+                    joints_in_human: [Vector3::new(index as f64 * 1e-3, 0.0, 1.0); 24],
+                    covariance_in_human_m2: None,
+                }),
+                estimate_ms: 0.0,
+            }))
+        }
+        fn fps_hint(&self) -> Option<f64> {
+            Some(24.0)
+        }
+        fn is_live(&self) -> bool {
+            true
+        }
+    }
+
+    /// Runs the upstream stage with Savitzky–Golay over `indices` and returns the indices that reached the loop.
+    fn forwarded(indices: &[u64]) -> Vec<u64> {
+        let smoother = crate::smooth::by_name("savgol", 0).ok();
+        assert!(smoother.is_some(), "savgol is registered");
+        let mut source = Skipping {
+            indices: indices.iter().copied().collect(),
+        };
+        let (to_loop, from_upstream) = mpsc::sync_channel(1024);
+        let stop = AtomicBool::new(false);
+        run_upstream(&mut source, smoother, to_loop, &stop, 10.0);
+        let mut out = Vec::new();
+        while let Ok(Upstream::Frame(frame)) = from_upstream.try_recv() {
+            out.push(frame.index);
+        }
+        out
+    }
+
+    #[test]
+    fn filled_in_frames_never_reach_the_loop_and_every_estimate_does() {
+        let indices: Vec<u64> = (0..200).step_by(3).collect();
+        assert_eq!(forwarded(&indices), indices);
+    }
+
+    #[test]
+    fn a_dropping_live_source_waits_for_the_lookahead_in_source_frames_not_estimates() {
+        // Every third frame is estimated: the frame t must come out as soon as the estimate at or after
+        // t + look-ahead has been pushed, not after look-ahead more estimates.
+        let smoother = crate::smooth::by_name("savgol", 0).ok();
+        let lookahead = smoother.as_ref().map_or(0, |s| s.lookahead_frames()) as u64;
+        assert!(lookahead > 1, "savgol looks ahead");
+        /// Reads what the stage forwarded each time it asks for the next frame: everything forwarded by then
+        /// came out of the push of the frame delivered before.
+        struct Watching {
+            inner: Skipping,
+            from_upstream: Receiver<Upstream>,
+            last_delivered: Option<u64>,
+            out_after: Vec<(u64, Option<u64>)>,
+        }
+        impl Watching {
+            fn collect(&mut self) {
+                while let Ok(Upstream::Frame(frame)) = self.from_upstream.try_recv() {
+                    self.out_after.push((frame.index, self.last_delivered));
+                }
+            }
+        }
+        impl PoseSource for Watching {
+            fn next_frame(&mut self) -> Result<Option<SourceFrame>, PoseSourceError> {
+                self.collect();
+                let frame = self.inner.next_frame()?;
+                self.last_delivered = frame.as_ref().map(|f| f.index);
+                Ok(frame)
+            }
+            fn fps_hint(&self) -> Option<f64> {
+                Some(24.0)
+            }
+            fn is_live(&self) -> bool {
+                true
+            }
+        }
+        let indices: Vec<u64> = (0..120).step_by(3).collect();
+        let (to_loop, from_upstream) = mpsc::sync_channel(1024);
+        let mut source = Watching {
+            inner: Skipping {
+                indices: indices.iter().copied().collect(),
+            },
+            from_upstream,
+            last_delivered: None,
+            out_after: Vec::new(),
+        };
+        let stop = AtomicBool::new(false);
+        run_upstream(&mut source, smoother, to_loop, &stop, 10.0);
+        let last = indices.last().copied().unwrap_or(0);
+        let out: Vec<u64> = source.out_after.iter().map(|(index, _)| *index).collect();
+        let due: Vec<u64> = indices
+            .iter()
+            .copied()
+            .filter(|index| index + lookahead <= last)
+            .collect();
+        assert_eq!(
+            out, due,
+            "every frame whose look-ahead arrived came out, in order"
+        );
+        for (index, after) in source.out_after {
+            let after = after.unwrap_or(0);
+            if index + lookahead <= last {
+                assert!(
+                    after >= index + lookahead,
+                    "frame {index} out before its look-ahead (after the estimate of {after})"
+                );
+                assert!(
+                    after < index + lookahead + 3,
+                    "frame {index} waited for more than its look-ahead (after {after}, look-ahead {lookahead})"
+                );
+            }
+        }
     }
 }

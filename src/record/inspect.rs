@@ -50,6 +50,16 @@ impl RecordingContents {
 
 /// Decodes every message of the file at `path`.
 pub fn read_recording(path: &Path) -> Result<RecordingContents, RecordError> {
+    decode(path, false)
+}
+
+/// Decodes the messages of a file that may still be being written (a server saving what it receives): what
+/// decodes up to the first incomplete message, which is where the writer had got to.
+pub fn read_recording_so_far(path: &Path) -> Result<RecordingContents, RecordError> {
+    decode(path, true)
+}
+
+fn decode(path: &Path, stop_at_incomplete: bool) -> Result<RecordingContents, RecordError> {
     let file = std::fs::File::open(path).map_err(|source| RecordError::Read {
         path: path.to_path_buf(),
         source,
@@ -60,7 +70,11 @@ pub fn read_recording(path: &Path) -> Result<RecordingContents, RecordError> {
     };
     let mut contents = RecordingContents::default();
     for message in DecoderApp::decode_lazy(BufReader::new(file)) {
-        let message = message.map_err(|error| decode_error(error.to_string()))?;
+        let message = match message {
+            Ok(message) => message,
+            Err(_) if stop_at_incomplete => break,
+            Err(error) => return Err(decode_error(error.to_string())),
+        };
         let LogMsg::ArrowMsg(store, arrow) = message else {
             if let LogMsg::SetStoreInfo(info) = &message {
                 contents.has_blueprint |= info.info.store_id.kind() == StoreKind::Blueprint;
