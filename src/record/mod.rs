@@ -153,7 +153,12 @@ impl Default for RecorderSettings {
 #[non_exhaustive]
 pub enum RecordEvent {
     /// One command tick of the run loop; `wall` is when the loop handed it over.
-    Tick { report: TickReport, wall: Instant },
+    Tick {
+        /// What the tick saw and did (boxed: it is most of an event's size).
+        report: Box<TickReport>,
+        /// When the loop handed it over.
+        wall: Instant,
+    },
     /// The skeletons of one input frame: the estimator's and the smoother's, either may be missing.
     Skeletons {
         frame_index: u64,
@@ -341,7 +346,7 @@ impl Recorder {
     /// Hands over one tick of the run loop, stamped with the wall clock (for frames/s).
     pub fn tick(&self, report: TickReport) {
         self.send(RecordEvent::Tick {
-            report,
+            report: Box::new(report),
             wall: Instant::now(),
         });
     }
@@ -394,7 +399,7 @@ impl Recorder {
 
     pub fn tick(&self, report: TickReport) {
         self.send(RecordEvent::Tick {
-            report,
+            report: Box::new(report),
             wall: Instant::now(),
         });
     }

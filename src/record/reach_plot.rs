@@ -65,29 +65,33 @@ pub fn write(
             )
             .map_err(|e| fail(e.to_string()))?;
         let areas = root.split_evenly((1, 2));
-        // (title, horizontal axis, vertical axis, point → section coordinates, section coordinates → point)
-        type Project = fn(&Vector3<f64>) -> (f64, f64);
-        let views: [(String, (f64, f64), (f64, f64), usize, usize, Project); 2] = [
-            (
-                format!("top view, section at z = {:.0} mm", centre.z),
-                Y_RANGE,
-                X_RANGE,
-                1,
-                0,
-                |p| (p.y, p.x),
-            ),
-            (
-                format!("side view, section at y = {:.0} mm", centre.y),
-                X_RANGE,
-                Z_RANGE,
-                0,
-                2,
-                |p| (p.x, p.z),
-            ),
+        let views = [
+            View {
+                caption: format!("top view, section at z = {:.0} mm", centre.z),
+                h_range: Y_RANGE,
+                v_range: X_RANGE,
+                h_axis: 1,
+                v_axis: 0,
+                project: |p| (p.y, p.x),
+            },
+            View {
+                caption: format!("side view, section at y = {:.0} mm", centre.y),
+                h_range: X_RANGE,
+                v_range: Z_RANGE,
+                h_axis: 0,
+                v_axis: 2,
+                project: |p| (p.x, p.z),
+            },
         ];
-        for ((caption, h_range, v_range, h_axis, v_axis, project), area) in
-            views.iter().zip(areas.iter())
-        {
+        for (view, area) in views.iter().zip(areas.iter()) {
+            let View {
+                caption,
+                h_range,
+                v_range,
+                h_axis,
+                v_axis,
+                project,
+            } = view;
             let mut chart = ChartBuilder::on(area)
                 .caption(caption.as_str(), ("sans-serif", 15))
                 .margin(10)
@@ -186,4 +190,18 @@ pub fn write(
     );
     let _ = writeln!(text, "![reach]({REACH_PLOT})");
     Ok(())
+}
+
+/// One panel of the reach picture: a section through the workspace's centre.
+struct View {
+    /// The panel's title.
+    caption: String,
+    /// The horizontal and vertical axes' ranges, mm.
+    h_range: (f64, f64),
+    v_range: (f64, f64),
+    /// Which coordinates (0 = x, 1 = y, 2 = z) the axes show.
+    h_axis: usize,
+    v_axis: usize,
+    /// A point, robot frame, mm → the panel's (horizontal, vertical) coordinates.
+    project: fn(&Vector3<f64>) -> (f64, f64),
 }

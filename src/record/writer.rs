@@ -232,14 +232,14 @@ impl Writer {
         self.series.push(report);
         self.set_time(report.frame_index as u64, report.t_s);
         // A frame is drawn once, by the first tick that takes it.
-        if self.last_skeleton_frame != Some(report.frame_index) {
-            if let Some(frame) = &report.frame {
-                self.last_skeleton_frame = Some(report.frame_index);
-                self.stats.skeleton_frames += 1;
-                self.log_skeleton(&frame.joints_in_human, self.settings.tick_skeleton)?;
-                if let Some(covariance) = &frame.covariance_in_human_m2 {
-                    self.log_covariance(&frame.joints_in_human, covariance)?;
-                }
+        if self.last_skeleton_frame != Some(report.frame_index)
+            && let Some(frame) = &report.frame
+        {
+            self.last_skeleton_frame = Some(report.frame_index);
+            self.stats.skeleton_frames += 1;
+            self.log_skeleton(&frame.joints_in_human, self.settings.tick_skeleton)?;
+            if let Some(covariance) = &frame.covariance_in_human_m2 {
+                self.log_covariance(&frame.joints_in_human, covariance)?;
             }
         }
         if let Some(mapped) = report.retarget.mapped_in_robot_mm.filter(is_finite) {
