@@ -161,6 +161,10 @@ impl Kinematics {
     const PROJECTION_MARGIN_DEG: f64 = 0.02;
     const PROJECTION_MARGIN_MM: f64 = 0.03;
 
+    /// Spacing and most pieces of the samples along a step at which the joint-space rate is measured.
+    const SPEED_SAMPLE_STEP_MM: f64 = 1.0;
+    const SPEED_SAMPLES_MAX: f64 = 64.0;
+
     pub const fn new(effector: EndEffector) -> Self {
         Self { effector }
     }
@@ -296,6 +300,156 @@ impl Kinematics {
             .find(|point| self.is_robustly_reachable(point))
             .or_else(|| self.nearest_on_joint_grid(base_deg, &target_in_plane))
             .unwrap_or(Self::HOME_MM)
+    }
+
+    /// What the firmware's own `inverse_kinematics()` (Marlin_main.cpp) computes, quirks included: the dead zone
+    /// is tested on the target's true reach, *then* a target with x < 0.01 has x set to 0.01 (so `X-200 Y0 Z150`
+    /// passes and is solved at a stretch of 0.01 mm), the base angle comes from atan(x/y) per half-plane, the
+    /// stretch from x / sin B, the arm plane from φ = atan(ζ/ρ) (not atan2), then the joint limits. This is what
+    /// the arm does with a line; [`Self::inverse`] is the strict check the host uses before it sends one.
+    pub fn firmware_inverse(&self, target_mm: &Vector3<f64>) -> Result<JointAngles, ReachError> {
+        if !target_mm.iter().all(|v| v.is_finite()) {
+            return Err(ReachError::NotFinite);
+        }
+        self.check_dead_zone(target_mm)?;
+        let x = target_mm.x.max(0.01);
+        let y = target_mm.y;
+        let base_deg = if y == 0.0 {
+            90.0
+        } else if y < 0.0 {
+            -(x / y).atan().to_degrees()
+        } else {
+            180.0 - (x / y).atan().to_degrees()
+        };
+        let stretch = x / base_deg.to_radians().sin();
+        let flange_height = target_mm.z + self.effector.height_offset_mm();
+        let rho = (stretch - Self::SHOULDER_FORWARD_MM - self.effector.front_offset_mm())
+            / Self::LOWER_ARM_MM;
+        let zeta = (flange_height - Self::SHOULDER_HEIGHT_MM) / Self::LOWER_ARM_MM;
+        let phi = (zeta / rho).atan();
+        let distance = rho.hypot(zeta);
+        let k = Self::UPPER_ARM_MM / Self::LOWER_ARM_MM;
+        let upper_deg = (((distance * distance + k * k - 1.0) / (2.0 * k * distance)).acos() - phi)
+            .to_degrees();
+        let lower_deg =
+            (((distance * distance + 1.0 - k * k) / (2.0 * distance)).acos() + phi).to_degrees();
+        let joints = JointAngles::new(base_deg, lower_deg, upper_deg);
+        if !joints.is_finite() {
+            return Err(ReachError::NoSolution {
+                x: target_mm.x,
+                y: target_mm.y,
+                z: target_mm.z,
+            });
+        }
+        self.check_limits(&joints)?;
+        Ok(joints)
+    }
+
+    /// The firmware's `routine_valid()` (Marlin_main.cpp, called by `gcode_G0_G1` after the target's own
+    /// check): whether the straight x-y path from `from_mm` to `to_mm` stays out of the circle about the base axis
+    /// whose radius is the dead zone's at the larger of the two flange heights (without the front offset). A
+    /// `false` is answered `E26`.
+    pub fn path_clears_dead_zone(&self, from_mm: &Vector3<f64>, to_mm: &Vector3<f64>) -> bool {
+        let (x1, y1, x2, y2) = (from_mm.x, from_mm.y, to_mm.x, to_mm.y);
+        let length = (y2 - y1).hypot(x1 - x2);
+        let distance = if length != 0.0 {
+            ((x2 * y1) - (x1 * y2)).abs() / length
+        } else {
+            1000.0
+        };
+        let heights = [
+            from_mm.z + self.effector.height_offset_mm(),
+            to_mm.z + self.effector.height_offset_mm(),
+        ];
+        let (low, high) = (heights[0].min(heights[1]), heights[0].max(heights[1]));
+        let top = Self::DEAD_ZONE_UPPER_CENTER_HEIGHT_MM;
+        let mut radius: f64 = if low < top && high >= top {
+            Self::DEAD_ZONE_UPPER_RADIUS_MM - Self::DEAD_ZONE_UPPER_SHIFT_MM
+        } else {
+            0.0
+        };
+        for height in heights {
+            if let Some(r) = self.dead_zone_radius(height, 0.0) {
+                radius = radius.max(r);
+            }
+        }
+        if !(distance < radius) {
+            return true;
+        }
+        let a = (x2 - x1).powi(2) + (y2 - y1).powi(2);
+        let b = 2.0 * ((x2 - x1) * x1 + (y2 - y1) * y1);
+        let c = x1 * x1 + y1 * y1 - radius * radius;
+        let delta = b * b - 4.0 * a * c;
+        if delta > 0.0 {
+            let u1 = (-b + delta.sqrt()) / (2.0 * a);
+            let u2 = (-b - delta.sqrt()) / (2.0 * a);
+            return !(0.0..=1.0).contains(&u1) || !(0.0..=1.0).contains(&u2);
+        }
+        true
+    }
+
+    /// The largest tool travel per degree of joint-space travel (mm/deg, the joint norm being √(ΔB²+ΔL²+ΔR²) as
+    /// the firmware's planner measures a block) anywhere along the straight move `from_mm` → `to_mm`; `None` if
+    /// the points are not solvable or the move is empty. The firmware's planner runs F/60 deg/s along the joint
+    /// path, so the tool then moves at most F/60 × this.
+    pub fn tool_mm_per_joint_deg(
+        &self,
+        from_mm: &Vector3<f64>,
+        to_mm: &Vector3<f64>,
+    ) -> Option<f64> {
+        let distance = (to_mm - from_mm).norm();
+        if !(distance > 1e-9) {
+            return None;
+        }
+        // Sub-steps of about 1 mm resolve how the ratio changes along the path (the arm's Jacobian varies over
+        // tens of millimetres); a short step is solved at its ends and midpoints.
+        let pieces = (distance / Self::SPEED_SAMPLE_STEP_MM)
+            .ceil()
+            .clamp(2.0, Self::SPEED_SAMPLES_MAX);
+        let pieces = pieces as usize;
+        let mut previous = self.inverse_unchecked(from_mm).ok()?;
+        let mut worst: f64 = 0.0;
+        for k in 1..=pieces {
+            let point = from_mm + (to_mm - from_mm) * (k as f64 / pieces as f64);
+            let joints = self.inverse_unchecked(&point).ok()?;
+            let joint_deg = (joints.base_deg - previous.base_deg)
+                .hypot(joints.lower_deg - previous.lower_deg)
+                .hypot(joints.upper_deg - previous.upper_deg);
+            let tool_mm = distance / pieces as f64;
+            if joint_deg > 1e-12 {
+                worst = worst.max(tool_mm / joint_deg);
+            }
+            previous = joints;
+        }
+        (worst > 0.0 && worst.is_finite()).then_some(worst)
+    }
+
+    /// The G-code F for a straight move `from_mm` → `to_mm` whose tool moves at most `tool_speed_mm_s`: the
+    /// firmware reads F (nominally mm/min) as degrees per minute along the joint-space path, so F is chosen from
+    /// the joint-space rate along the step ([`Self::tool_mm_per_joint_deg`]). An empty or unsolvable step gets
+    /// the Cartesian reading, F = 60 × speed.
+    pub fn feedrate_for_tool_speed(
+        &self,
+        from_mm: &Vector3<f64>,
+        to_mm: &Vector3<f64>,
+        tool_speed_mm_s: f64,
+    ) -> f64 {
+        match self.tool_mm_per_joint_deg(from_mm, to_mm) {
+            Some(mm_per_deg) => 60.0 * tool_speed_mm_s / mm_per_deg,
+            None => 60.0 * tool_speed_mm_s,
+        }
+    }
+
+    /// The fastest tool speed, mm/s, of a straight move `from_mm` → `to_mm` at G-code feedrate `feed` (the
+    /// inverse of [`Self::feedrate_for_tool_speed`]); 0 for an empty move.
+    pub fn tool_speed_at_feedrate(
+        &self,
+        from_mm: &Vector3<f64>,
+        to_mm: &Vector3<f64>,
+        feed: f64,
+    ) -> f64 {
+        self.tool_mm_per_joint_deg(from_mm, to_mm)
+            .map_or(0.0, |mm_per_deg| feed / 60.0 * mm_per_deg)
     }
 
     /// The inner dead zone's radius (reach beyond the front offset) at a flange height, for a zone grown by

@@ -56,6 +56,15 @@ pub trait Sink {
     fn trajectory(&self) -> &[ToolSample] {
         &[]
     }
+    /// The fastest the simulated tool moved so far, mm/s (see [`EmulatorSink::max_tool_speed_mm_s`]).
+    fn max_tool_speed_mm_s(&self) -> Option<f64> {
+        None
+    }
+    /// The longest a line waited in the simulated firmware's queue before it ran, s: what an `M2000` sent then
+    /// would have waited before stopping the arm.
+    fn max_queue_wait_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// A line-protocol device simulated in the same process (the firmware emulator driving a plant).
@@ -66,6 +75,10 @@ pub trait LineDevice {
     fn advance(&mut self, dt_s: f64) -> Vec<String>;
     /// The tool position the plant reports now, robot frame, mm.
     fn tool_in_robot_mm(&self) -> Option<[f64; 3]>;
+    /// The longest a line waited in the firmware's queue before it ran, s.
+    fn max_queue_wait_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 impl<P: Plant> LineDevice for Emulator<P> {
@@ -78,11 +91,17 @@ impl<P: Plant> LineDevice for Emulator<P> {
     }
 
     fn tool_in_robot_mm(&self) -> Option<[f64; 3]> {
-        let (joints, _wrist) = self.plant().measured();
-        let tool = self.kinematics().forward(&joints);
+        let tool = self.plant().tool_site_mm().unwrap_or_else(|| {
+            let (joints, _wrist) = self.plant().measured();
+            self.kinematics().forward(&joints)
+        });
         tool.iter()
             .all(|c| c.is_finite())
             .then(|| [tool.x, tool.y, tool.z])
+    }
+
+    fn max_queue_wait_s(&self) -> Option<f64> {
+        Some(Emulator::max_queue_wait_s(self))
     }
 }
 
@@ -100,6 +119,9 @@ pub struct EmulatorSink<D: LineDevice> {
     pending: Vec<String>,
     trajectory: Vec<ToolSample>,
     received: Vec<String>,
+    /// Tool position and time where the current speed window began, and the fastest window so far.
+    speed_anchor: Option<(f64, [f64; 3])>,
+    max_tool_speed_mm_s: f64,
 }
 
 /// Samples and lines an [`EmulatorSink`] keeps; the oldest half goes when it is full (a session may run for hours).
@@ -115,6 +137,10 @@ fn push_bounded<T>(history: &mut Vec<T>, item: T) {
 /// Longest simulation step when catching up, s (the plant integrates more finely inside).
 const MAX_ADVANCE_S: f64 = 0.01;
 
+/// The window over which the tool's speed is measured, s: long enough that the servos' small vibrations do not
+/// count as speed, short against a streamed step (a tick of 50 ms at 20 Hz).
+pub const SPEED_WINDOW_S: f64 = 0.02;
+
 impl<D: LineDevice> EmulatorSink<D> {
     pub fn new(device: D) -> Self {
         EmulatorSink {
@@ -123,6 +149,35 @@ impl<D: LineDevice> EmulatorSink<D> {
             pending: Vec::new(),
             trajectory: Vec::new(),
             received: Vec::new(),
+            speed_anchor: None,
+            max_tool_speed_mm_s: 0.0,
+        }
+    }
+
+    /// The fastest the tool moved over any window of [`SPEED_WINDOW_S`] during the whole session, mm/s, from the
+    /// plant's tool position (the twin's tool site) after every simulation step.
+    pub fn max_tool_speed_mm_s(&self) -> f64 {
+        self.max_tool_speed_mm_s
+    }
+
+    fn track_speed(&mut self) {
+        let Some(tool) = self.device.tool_in_robot_mm() else {
+            return;
+        };
+        match self.speed_anchor {
+            Some((t0, from)) if self.time_s - t0 >= SPEED_WINDOW_S - 1e-9 => {
+                let distance = ((tool[0] - from[0]).powi(2)
+                    + (tool[1] - from[1]).powi(2)
+                    + (tool[2] - from[2]).powi(2))
+                .sqrt();
+                let speed = distance / (self.time_s - t0);
+                if speed.is_finite() {
+                    self.max_tool_speed_mm_s = self.max_tool_speed_mm_s.max(speed);
+                }
+                self.speed_anchor = Some((self.time_s, tool));
+            }
+            Some(_) => {}
+            None => self.speed_anchor = Some((self.time_s, tool)),
         }
     }
 
@@ -146,6 +201,7 @@ impl<D: LineDevice> EmulatorSink<D> {
             let output = self.device.advance(dt);
             self.pending.extend(output);
             self.time_s += dt;
+            self.track_speed();
         }
         // One sample per instant: a sink polled twice at the same time adds nothing new.
         let new_instant = self
@@ -193,6 +249,14 @@ impl<D: LineDevice> Sink for EmulatorSink<D> {
 
     fn trajectory(&self) -> &[ToolSample] {
         &self.trajectory
+    }
+
+    fn max_tool_speed_mm_s(&self) -> Option<f64> {
+        Some(self.max_tool_speed_mm_s)
+    }
+
+    fn max_queue_wait_s(&self) -> Option<f64> {
+        self.device.max_queue_wait_s()
     }
 }
 

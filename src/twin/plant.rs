@@ -23,6 +23,10 @@ impl Plant for Twin {
         Twin::measured(self)
     }
 
+    fn tool_site_mm(&self) -> Option<nalgebra::Vector3<f64>> {
+        Some(Twin::tool_mm(self))
+    }
+
     /// Detached steppers hold nothing: MuJoCo's actuation is switched off and the arm hangs on its joint limits.
     fn set_attached(&mut self, attached: bool) {
         let flag = MjtDisableBit::mjDSBL_ACTUATION as i32;
