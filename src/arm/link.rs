@@ -65,6 +65,8 @@ pub trait Sink {
     fn max_queue_wait_s(&self) -> Option<f64> {
         None
     }
+    /// Starts [`Self::max_queue_wait_s`] afresh (after the start-up, whose waits for motion are not streaming).
+    fn reset_max_queue_wait(&mut self) {}
 }
 
 /// A line-protocol device simulated in the same process (the firmware emulator driving a plant).
@@ -79,6 +81,7 @@ pub trait LineDevice {
     fn max_queue_wait_s(&self) -> Option<f64> {
         None
     }
+    fn reset_max_queue_wait(&mut self) {}
 }
 
 impl<P: Plant> LineDevice for Emulator<P> {
@@ -102,6 +105,10 @@ impl<P: Plant> LineDevice for Emulator<P> {
 
     fn max_queue_wait_s(&self) -> Option<f64> {
         Some(Emulator::max_queue_wait_s(self))
+    }
+
+    fn reset_max_queue_wait(&mut self) {
+        Emulator::reset_max_queue_wait(self);
     }
 }
 
@@ -257,6 +264,10 @@ impl<D: LineDevice> Sink for EmulatorSink<D> {
 
     fn max_queue_wait_s(&self) -> Option<f64> {
         self.device.max_queue_wait_s()
+    }
+
+    fn reset_max_queue_wait(&mut self) {
+        self.device.reset_max_queue_wait();
     }
 }
 

@@ -7,7 +7,11 @@
 //!   past the check;
 //! - **finite**: every number of a move parses and is finite, and a move names all of X, Y, Z and F;
 //! - **reachable**: the target passes the firmware's own kinematics (joint limits and dead zone, for the current
-//!   end-effector mode, which the gate follows through `M2400`);
+//!   end-effector mode, which the gate follows through `M2400`), and the straight path from the last target passes
+//!   the firmware's path test (`routine_valid`, else E26); a target with x < 0 (which the firmware would move to
+//!   x = 0.01 and drive the arm far from it) is refused by the strict kinematics;
+//! - **tool speed**: the feedrate, which the firmware reads as joint-space degrees per minute, moves the tool no
+//!   faster than `max_speed_mm_s` along the step (the Jacobian of the firmware kinematics);
 //! - **bounded step**: a move is either slow (feedrate ≤ `slow_feed_mm_min`, the homing moves) or short (no
 //!   longer than `step_slack_mm` plus `max_speed_mm_s` × the time since the previous move), and never faster than
 //!   `max_feed_mm_min`;
@@ -95,6 +99,15 @@ pub enum SafetyViolation {
         line: String,
         feed_mm_min: f64,
         max_feed_mm_min: f64,
+    },
+    #[error(
+        "`{line}`: at this feedrate the tool would move at {tool_speed_mm_s:.1} mm/s along the step, faster than \
+         {max_speed_mm_s} mm/s"
+    )]
+    ToolTooFast {
+        line: String,
+        tool_speed_mm_s: f64,
+        max_speed_mm_s: f64,
     },
     #[error("`{line}`: wrist angle {angle} is not an integer in 0..=180")]
     WristOutOfRange { line: String, angle: String },
@@ -307,6 +320,27 @@ impl SafetyGate {
                 z: target.z,
                 reason: reason.to_string(),
             });
+        }
+        if let Some((_, last)) = self.last_move {
+            if !self.kinematics.path_clears_dead_zone(&last, &target) {
+                return Err(SafetyViolation::Unreachable {
+                    line: line.to_string(),
+                    x: target.x,
+                    y: target.y,
+                    z: target.z,
+                    reason: "the straight path from the last target crosses the dead zone"
+                        .to_string(),
+                });
+            }
+            // F is the firmware's joint-space speed; what it means for the tool depends on where the arm is.
+            let tool_speed_mm_s = self.kinematics.tool_speed_at_feedrate(&last, &target, feed);
+            if tool_speed_mm_s > self.limits.max_speed_mm_s {
+                return Err(SafetyViolation::ToolTooFast {
+                    line: line.to_string(),
+                    tool_speed_mm_s,
+                    max_speed_mm_s: self.limits.max_speed_mm_s,
+                });
+            }
         }
         if let Some((last_t, last)) = self.last_move {
             let dt_s = if t_s.is_finite() {

@@ -185,6 +185,8 @@ pub struct Session {
     events: Vec<(f64, StreamEvent)>,
     info: ArmIdentity,
     gate: SafetyGate,
+    /// Set by [`Self::stop`]: see [`Self::stop_latency_ms`].
+    stop_latency_s: Option<f64>,
 }
 
 impl Session {
@@ -215,6 +217,7 @@ impl Session {
             clock,
             events: Vec::new(),
             info: ArmIdentity::default(),
+            stop_latency_s: None,
         }
     }
 
@@ -276,6 +279,28 @@ impl Session {
         self.primary
             .tool_in_robot_mm()
             .or_else(|| self.mirrors.iter().find_map(|m| m.tool_in_robot_mm()))
+    }
+
+    /// The fastest the twin's tool site moved during the session, mm/s (primary or first mirror that knows).
+    pub fn twin_max_tool_speed_mm_s(&self) -> Option<f64> {
+        self.primary
+            .max_tool_speed_mm_s()
+            .or_else(|| self.mirrors.iter().find_map(|m| m.max_tool_speed_mm_s()))
+    }
+
+    /// How long a quick stop takes to reach the arm's motion, ms, measured in the twin: the longest any line
+    /// waited in the firmware's queue while streaming (an `M2000` sent then would have waited as long, since the
+    /// firmware queues it like any line), or the stop's own `M2000` if that waited longer. Known after
+    /// [`Self::stop`]; for a real arm without a twin mirror, the wall time to the `M2000`'s answer.
+    /// [`StreamConfig::stop_latency_bound_s`] is the bound the flow control keeps it under.
+    pub fn stop_latency_ms(&self) -> Option<f64> {
+        self.stop_latency_s.map(|s| s * 1000.0)
+    }
+
+    fn twin_queue_wait_s(&self) -> Option<f64> {
+        self.primary
+            .max_queue_wait_s()
+            .or_else(|| self.mirrors.iter().find_map(|m| m.max_queue_wait_s()))
     }
 
     /// The twin's trajectory.
@@ -533,6 +558,11 @@ impl Session {
                 z,
             });
         }
+        // Waits for the homing move are not streaming: the stop latency is measured from here on.
+        self.primary.reset_max_queue_wait();
+        for mirror in self.mirrors.iter_mut() {
+            mirror.reset_max_queue_wait();
+        }
         self.info = ArmIdentity {
             firmware,
             api_version,
@@ -569,8 +599,17 @@ impl Session {
             ..StopReport::default()
         };
         let timeout = self.config.stream.reply_timeout_s;
+        let streaming_wait_s = self.twin_queue_wait_s();
+        let stop_from_s = self.clock.now_s();
+        let stop_from_wall = Instant::now();
         match self.request(&ArmCommand::QuickStop, timeout) {
-            Ok(StreamEvent::Acked { .. }) => report.quick_stop_sent = true,
+            Ok(StreamEvent::Acked { .. }) => {
+                report.quick_stop_sent = true;
+                self.stop_latency_s = Some(match (streaming_wait_s, self.twin_queue_wait_s()) {
+                    (Some(streaming), Some(with_stop)) => streaming.max(with_stop),
+                    _ => self.waited_s(stop_from_s, stop_from_wall),
+                });
+            }
             Ok(other) => report
                 .problems
                 .push(format!("M2000 (quick stop): {}", describe_event(&other))),

@@ -35,6 +35,25 @@ impl Default for StreamConfig {
     }
 }
 
+impl StreamConfig {
+    /// The longest a quick stop can wait before it stops the arm. The firmware queues `M2000` like any line and
+    /// reads it only after the lines ahead of it are planned; the stream has at most `max_in_flight` lines out
+    /// (the stop waits for a free slot, then behind the others), and a streamed line is planned within its own
+    /// motion time `line_motion_s` (its last segment enters the planner no later than its first ones end).
+    pub fn stop_latency_bound_s(&self, line_motion_s: f64) -> f64 {
+        self.max_in_flight.max(1) as f64 * line_motion_s.max(0.0)
+    }
+
+    /// The most lines in flight that keep [`Self::stop_latency_bound_s`] within `max_stop_latency_s` for lines
+    /// of `line_motion_s` (at least 1; at most 3, so that the stop itself fits the firmware's queue of 4).
+    pub fn in_flight_for_stop_latency(max_stop_latency_s: f64, line_motion_s: f64) -> usize {
+        if !(line_motion_s > 0.0) || !max_stop_latency_s.is_finite() {
+            return 1;
+        }
+        ((max_stop_latency_s / line_motion_s).floor().max(1.0) as usize).min(3)
+    }
+}
+
 /// The slot a command waits in.
 pub fn slot_of(command: &ArmCommand) -> Slot {
     if command.is_motion() {
@@ -72,8 +91,13 @@ pub enum StreamEvent {
         payload: String,
         latency_s: f64,
     },
-    /// `$n E22` or `$n ok E22`: the firmware refused an unreachable target.
-    Rejected { id: u32, command: String },
+    /// `$n E22` or `$n ok E22`: the firmware refused an unreachable target; `$n ok E26`: it refused the straight
+    /// path to it (through the dead zone). Either way the arm did not move and the stream goes on.
+    Rejected {
+        id: u32,
+        command: String,
+        code: ErrorCode,
+    },
     /// `$n E23`: the firmware queue was full; the command goes back into the queue unless a newer target
     /// replaced it, and sending pauses for the back-off.
     Busy { id: u32, command: String },
@@ -105,6 +129,8 @@ pub struct StreamStats {
     pub sent: u64,
     pub acked: u64,
     pub rejected_e22: u64,
+    /// Moves refused for their path through the dead zone (`ok E26`).
+    pub rejected_e26: u64,
     pub busy_e23: u64,
     pub failed: u64,
     pub unknown_command: u64,
@@ -359,11 +385,16 @@ impl CommandStream {
         now_s: f64,
     ) -> StreamEvent {
         match code {
-            ErrorCode::Unreachable => {
-                self.stats.rejected_e22 += 1;
+            ErrorCode::Unreachable | ErrorCode::Routine => {
+                if code == ErrorCode::Unreachable {
+                    self.stats.rejected_e22 += 1;
+                } else {
+                    self.stats.rejected_e26 += 1;
+                }
                 StreamEvent::Rejected {
                     id,
                     command: flight.body,
+                    code,
                 }
             }
             ErrorCode::BufferFull => {

@@ -353,6 +353,12 @@ pub struct RunSummary {
     pub stall_stopped: bool,
     pub lost_person_homes: u64,
     pub source_failure: Option<String>,
+    /// Moves the device refused for their path through the dead zone (E26).
+    pub rejected_e26: u64,
+    /// Fastest tool speed on the twin's tool site, mm/s (`Session::twin_max_tool_speed_mm_s`).
+    pub max_tool_speed_mm_s: Option<f64>,
+    /// Quick-stop latency measured in the twin, ms (`Session::stop_latency_ms`).
+    pub stop_latency_ms: Option<f64>,
 }
 
 /// Which clock a run went on.
@@ -574,6 +580,9 @@ pub fn run_source(
         .take(20)
         .collect();
     summary.rejected_e22 = stats.rejected_e22;
+    summary.rejected_e26 = stats.rejected_e26;
+    summary.max_tool_speed_mm_s = session.twin_max_tool_speed_mm_s();
+    summary.stop_latency_ms = session.stop_latency_ms();
     summary.lines_sent = stats.sent;
     summary.superseded = stats.superseded;
     summary.timed_out = stats.timed_out;

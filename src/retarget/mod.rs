@@ -360,12 +360,17 @@ impl<R: ReachableSet> Retargeter<R> {
         let feed_mm_s = (step_mm / self.config.tick_s())
             .max(MIN_FEED_MM_S)
             .min(self.config.max_speed_mm_s);
+        let feedrate_mm_min = self.reach.feedrate_for_tool_speed(
+            &self.commanded_in_robot_mm,
+            &new_position,
+            feed_mm_s,
+        );
         self.commanded_in_robot_mm = new_position;
         self.commanded_wrist_deg = wrist_deg;
         self.stats.commands += 1;
         tick.command = Some(ArmTarget {
             position_in_robot_mm: new_position,
-            feedrate_mm_min: feed_mm_s * 60.0,
+            feedrate_mm_min,
             move_position,
             wrist_deg,
             move_wrist,

@@ -24,6 +24,17 @@ pub trait ReachableSet {
     ) -> Result<Workspace, WorkspaceError> {
         Workspace::fit(self, seed_in_robot_mm, margin_mm, floor_mm, max_axis_ratio)
     }
+
+    /// The G-code F that moves the tool from `from` to `to` at most at `tool_speed_mm_s`; a set without a joint
+    /// space reads F as Cartesian mm/min.
+    fn feedrate_for_tool_speed(
+        &self,
+        _from_in_robot_mm: &Vector3<f64>,
+        _to_in_robot_mm: &Vector3<f64>,
+        tool_speed_mm_s: f64,
+    ) -> f64 {
+        tool_speed_mm_s * 60.0
+    }
 }
 
 /// The firmware's own reachable set.
@@ -44,6 +55,16 @@ impl ReachableSet for Kinematics {
         max_axis_ratio: f64,
     ) -> Result<Workspace, WorkspaceError> {
         Workspace::for_kinematics(self, seed_in_robot_mm, margin_mm, floor_mm, max_axis_ratio)
+    }
+
+    /// The firmware reads F as joint-space degrees per minute: chosen from the joint-space rate along the step.
+    fn feedrate_for_tool_speed(
+        &self,
+        from_in_robot_mm: &Vector3<f64>,
+        to_in_robot_mm: &Vector3<f64>,
+        tool_speed_mm_s: f64,
+    ) -> f64 {
+        Kinematics::feedrate_for_tool_speed(self, from_in_robot_mm, to_in_robot_mm, tool_speed_mm_s)
     }
 }
 

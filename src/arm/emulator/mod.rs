@@ -332,6 +332,9 @@ impl<P: Plant> Emulator<P> {
     pub fn max_queue_wait_s(&self) -> f64 {
         self.max_queue_wait_s
     }
+    pub fn reset_max_queue_wait(&mut self) {
+        self.max_queue_wait_s = 0.0;
+    }
 
     /// One line from the host (line end optional) into the serial buffer; returns what the firmware prints
     /// right away (it reads and runs what it can at once).
