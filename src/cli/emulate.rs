@@ -33,9 +33,6 @@ pub struct EmulateArgs {
     /// URDF of the twin plant (default: the shipped assets/uarm_swift_pro.urdf).
     #[arg(long)]
     urdf: Option<std::path::PathBuf>,
-    /// Answer unreachable moves `ok E22` instead of `E22`, as some firmware builds do.
-    #[arg(long)]
-    unreachable_as_ok: bool,
     /// Print every line received and sent on stderr.
     #[arg(long)]
     verbose: bool,
@@ -65,11 +62,7 @@ fn make_plant(args: &EmulateArgs) -> Result<Box<dyn Plant>> {
 
 pub fn run(args: EmulateArgs) -> Result<()> {
     let plant = make_plant(&args)?;
-    let config = EmulatorConfig {
-        unreachable_as_ok_payload: args.unreachable_as_ok,
-        ..EmulatorConfig::default()
-    };
-    let mut emulator = Emulator::new(plant, config);
+    let mut emulator = Emulator::new(plant, EmulatorConfig::default());
     let interrupted = esfp::interrupt::flag()?;
     // The slave end stays open here too, so that a client closing it does not end the emulator (reads on the
     // master would fail with EIO while no slave is open).
@@ -82,6 +75,12 @@ pub fn run(args: EmulateArgs) -> Result<()> {
         .context("cannot set the pseudo-terminal's read timeout")?;
     println!("pty: {slave_path}");
     std::io::stdout().flush().ok();
+    // A board that just reset greets whoever opens the port.
+    for line in Emulator::<Box<dyn Plant>>::boot_lines() {
+        master
+            .write_all(format!("{line}\n").as_bytes())
+            .with_context(|| format!("writing to {slave_path}"))?;
+    }
 
     let mut pending = Vec::<u8>::new();
     let mut buffer = [0u8; 1024];
@@ -127,14 +126,15 @@ pub fn run(args: EmulateArgs) -> Result<()> {
     }
     let counters = emulator.counters();
     eprintln!(
-        "esfp emulate: interrupted after {:.1} s: {} lines, {} accepted ({} moves), {} E21, {} E22, {} E23, {} unknown",
+        "esfp emulate: interrupted after {:.1} s: {} lines, {} accepted ({} moves), {} E21, {} E22, {} E26, {} lost, {} unknown",
         emulator.time_s(),
         counters.lines,
         counters.accepted,
         counters.accepted_moves,
         counters.rejected_e21,
         counters.rejected_e22,
-        counters.rejected_e23,
+        counters.rejected_e26,
+        counters.lost_lines,
         counters.unknown
     );
     drop(slave);

@@ -51,6 +51,8 @@ fn serve_and_interrupt(plant: &str) {
         .timeout(Duration::from_millis(50))
         .open()
         .unwrap();
+    // Marlin_main.cpp `setup()`: a reset board greets first, ending with the power report.
+    while read_reply(&mut port, Duration::from_secs(5)) != "@5 V1" {}
     port.write_all(b"#1 P2203\n").unwrap();
     assert_eq!(
         read_reply(&mut port, Duration::from_secs(5)),
@@ -78,6 +80,27 @@ fn serve_and_interrupt(plant: &str) {
         angles, "$4 ok B90.00 L101.04 R7.78",
         "the arm should have left home"
     );
+    // Marlin_main.cpp case 0 / `gcode_get_destination` / `routine_valid` / `inverse_kinematics`: E22 and E26 in the
+    // G0 form, and a target behind the base accepted and solved at x = 0.01.
+    port.write_all(b"#5 G0 X600 Y0 Z150\n").unwrap();
+    assert_eq!(read_reply(&mut port, Duration::from_secs(5)), "$5 ok E22 unreachable");
+    port.write_all(b"#6 G0 X0 Y250 Z150 F20000\n").unwrap();
+    assert_eq!(read_reply(&mut port, Duration::from_secs(10)), "$6 ok");
+    port.write_all(b"#7 G0 X0 Y-250 Z150\n").unwrap();
+    assert_eq!(read_reply(&mut port, Duration::from_secs(5)), "$7 ok E26 unreachable");
+    port.write_all(b"#8 G0 X-200 Y0 Z150\n").unwrap();
+    assert_eq!(read_reply(&mut port, Duration::from_secs(10)), "$8 ok");
+    std::thread::sleep(Duration::from_millis(2500));
+    port.write_all(b"#9 P2200\n").unwrap();
+    let angles = read_reply(&mut port, Duration::from_secs(5));
+    let esfp::arm::Reply::Ok { payload, .. } = esfp::arm::Reply::parse(&angles) else {
+        panic!("{angles}")
+    };
+    let joint = |letter| esfp::arm::command::field(&payload, letter).unwrap();
+    // The firmware's own solution: B 90, L 9.95, R 116.19 (the tool near (140, 0, -86)).
+    assert!((joint('B') - 90.0).abs() < 1.0, "{angles}");
+    assert!((joint('L') - 9.95).abs() < 2.0, "{angles}");
+    assert!((joint('R') - 116.19).abs() < 2.0, "{angles}");
     drop(port);
 
     // SAFETY: sending a signal to our own child process.
