@@ -152,6 +152,8 @@ fn unreachable_moves_answer_ok_with_the_error_and_x_below_zero_is_moved() {
         > #8 G0 X-200 Y0 Z150
         ~ 4
         < $8 ok
+        // the last segment swings the base from about 180 to 90 degrees
+        ~ 3
         > #9 P2200
         < $9 ok B90.00 L9.95 R116.19
         > #10 P2220
