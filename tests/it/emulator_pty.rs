@@ -83,15 +83,24 @@ fn serve_and_interrupt(plant: &str) {
     // Marlin_main.cpp case 0 / `gcode_get_destination` / `routine_valid` / `inverse_kinematics`: E22 and E26 in the
     // G0 form, and a target behind the base accepted and solved at x = 0.01.
     port.write_all(b"#5 G0 X600 Y0 Z150\n").unwrap();
-    assert_eq!(read_reply(&mut port, Duration::from_secs(5)), "$5 ok E22 unreachable");
+    assert_eq!(
+        read_reply(&mut port, Duration::from_secs(5)),
+        "$5 ok E22 unreachable"
+    );
     port.write_all(b"#6 G0 X0 Y250 Z150 F20000\n").unwrap();
     assert_eq!(read_reply(&mut port, Duration::from_secs(10)), "$6 ok");
     port.write_all(b"#7 G0 X0 Y-250 Z150\n").unwrap();
-    assert_eq!(read_reply(&mut port, Duration::from_secs(5)), "$7 ok E26 unreachable");
+    assert_eq!(
+        read_reply(&mut port, Duration::from_secs(5)),
+        "$7 ok E26 unreachable"
+    );
     port.write_all(b"#8 G0 X-200 Y0 Z150\n").unwrap();
     assert_eq!(read_reply(&mut port, Duration::from_secs(10)), "$8 ok");
-    std::thread::sleep(Duration::from_millis(2500));
-    port.write_all(b"#9 P2200\n").unwrap();
+    // G2203 answers once the motion has ended (`stepper.synchronize()`).
+    port.write_all(b"#9 G2203\n").unwrap();
+    assert_eq!(read_reply(&mut port, Duration::from_secs(20)), "$9 ok");
+    std::thread::sleep(Duration::from_millis(500));
+    port.write_all(b"#10 P2200\n").unwrap();
     let angles = read_reply(&mut port, Duration::from_secs(5));
     let esfp::arm::Reply::Ok { payload, .. } = esfp::arm::Reply::parse(&angles) else {
         panic!("{angles}")

@@ -113,7 +113,6 @@ fn identity_queries_and_kinematics_commands() {
     );
 }
 
-
 /// Marlin_main.cpp `process_next_command` case 0/1 (`E%d unreachable` with `ok`), `gcode_get_destination` (E22),
 /// `routine_valid` (E26), `inverse_kinematics` (x < 0.01 set to 0.01 after the dead-zone test).
 #[test]
@@ -161,7 +160,10 @@ fn unreachable_moves_answer_ok_with_the_error_and_x_below_zero_is_moved() {
         "##,
     );
     let tool = Kinematics::default().forward(&emulator.plant().measured().0);
-    assert!((tool - nalgebra::Vector3::new(139.7, 0.0, -85.9)).norm() < 1.0, "{tool:?}");
+    assert!(
+        (tool - nalgebra::Vector3::new(139.7, 0.0, -85.9)).norm() < 1.0,
+        "{tool:?}"
+    );
 }
 
 /// Marlin_main.cpp `gcode_G0_G1` (malformed values are refused here, see the module docs), `gcode_get_destination`
@@ -242,8 +244,15 @@ fn a_full_queue_stops_reading_and_quick_stop_runs_in_order() {
     assert_eq!(emulator.counters().discarded, 2);
     assert!(!emulator.is_moving());
     let stopped = Kinematics::default().forward(&emulator.commanded_joints());
-    assert!((stopped - nalgebra::Vector3::new(250.0, 100.0, 100.0)).norm() < 3.0, "{stopped:?}");
-    assert!(emulator.max_queue_wait_s() > 5.0, "{}", emulator.max_queue_wait_s());
+    assert!(
+        (stopped - nalgebra::Vector3::new(250.0, 100.0, 100.0)).norm() < 3.0,
+        "{stopped:?}"
+    );
+    assert!(
+        emulator.max_queue_wait_s() > 5.0,
+        "{}",
+        emulator.max_queue_wait_s()
+    );
 }
 
 /// Marlin_main.cpp `gcode_M17` (`delay(1000)`, `update_current_pos`), case 2019 (`disable_all_steppers` only),
@@ -345,11 +354,17 @@ fn other_firmware_commands_answer() {
 fn moves_are_split_into_firmware_segments_and_run_in_joint_space() {
     let mut emulator = emulator();
     // 100 mm at 1000: ⌊100 · 100 / (1000/60)⌋ = 600 segments; the planner holds 12, the ok waits.
-    assert!(emulator.receive_line("#1 G0 X200 Y100 Z150 F1000").is_empty());
+    assert!(
+        emulator
+            .receive_line("#1 G0 X200 Y100 Z150 F1000")
+            .is_empty()
+    );
     assert_eq!(emulator.planner_len(), 12);
     let kinematics = Kinematics::default();
     let from = kinematics.inverse(&Kinematics::HOME_MM).unwrap();
-    let to = kinematics.inverse(&nalgebra::Vector3::new(200.0, 100.0, 150.0)).unwrap();
+    let to = kinematics
+        .inverse(&nalgebra::Vector3::new(200.0, 100.0, 150.0))
+        .unwrap();
     let joint_deg = ((to.base_deg - from.base_deg).powi(2)
         + (to.lower_deg - from.lower_deg).powi(2)
         + (to.upper_deg - from.upper_deg).powi(2))
@@ -364,7 +379,10 @@ fn moves_are_split_into_firmware_segments_and_run_in_joint_space() {
     }
     // At least the joint path at 1000/60 deg/s; the SLOWDOWN of a buffer that drains adds at most a little.
     let nominal_s = joint_deg / (1000.0 / 60.0);
-    assert!(t > nominal_s && t < nominal_s * 1.3, "{t} s vs {nominal_s} s");
+    assert!(
+        t > nominal_s && t < nominal_s * 1.3,
+        "{t} s vs {nominal_s} s"
+    );
     assert!(ok_at.is_some_and(|ok| ok < t));
     let reached = kinematics.forward(&emulator.plant().measured().0);
     assert!((reached - nalgebra::Vector3::new(200.0, 100.0, 150.0)).norm() < 1e-6);
