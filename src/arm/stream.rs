@@ -23,6 +23,9 @@ pub struct StreamConfig {
     pub reply_timeout_s: f64,
     /// After an E23 (firmware queue full) nothing is sent for this long, s. Default 0.2.
     pub busy_backoff_s: f64,
+    /// A move unanswered for this long is given up, s. Default 10: the firmware answers a move once its last
+    /// segment is in the planner, which a move behind others reaches only as the arm gets there.
+    pub move_reply_timeout_s: f64,
 }
 
 impl Default for StreamConfig {
@@ -31,6 +34,7 @@ impl Default for StreamConfig {
             max_in_flight: 2,
             reply_timeout_s: 2.0,
             busy_backoff_s: 0.2,
+            move_reply_timeout_s: 10.0,
         }
     }
 }
@@ -206,10 +210,22 @@ impl CommandStream {
         self.queue.is_empty() && self.in_flight.is_empty()
     }
 
-    /// Queues one command. A motion or wrist target replaces a waiting one of its kind.
+    /// Queues one command. A motion or wrist target replaces a waiting one of its kind. A move gets
+    /// `move_reply_timeout_s`: the firmware answers it only once its last segment is planned, which takes as long
+    /// as the motion ahead of it.
     pub fn submit(&mut self, command: &ArmCommand) -> Result<(), EncodeError> {
         let body = command.to_gcode()?;
-        self.submit_gcode(slot_of(command), body);
+        let slot = slot_of(command);
+        self.submit_gcode(slot, body);
+        if slot == Slot::Position {
+            let timeout_s = self
+                .config
+                .reply_timeout_s
+                .max(self.config.move_reply_timeout_s);
+            if let Some(last) = self.queue.back_mut() {
+                last.timeout_s = Some(timeout_s);
+            }
+        }
         Ok(())
     }
 
