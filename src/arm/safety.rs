@@ -194,6 +194,47 @@ impl SafetyGate {
         outcome
     }
 
+    /// The line with its F lowered, where needed, so that the tool moves at most `tool_speed_mm_s` along the
+    /// step it really makes (from the last target that passed): a stream that replaced waiting targets sends a
+    /// longer step than the one its F was chosen for. Lines that are not absolute moves come back unchanged.
+    pub fn bound_tool_speed(&self, line: &str, tool_speed_mm_s: f64) -> String {
+        let body = strip_id(line);
+        let mut words = body.split_whitespace();
+        let (Some("G0" | "G1"), Some((_, last))) = (words.next(), self.last_move) else {
+            return line.to_string();
+        };
+        let params = &body[2..];
+        let (Some(x), Some(y), Some(z), Some(feed)) = (
+            strict_field(params, 'X'),
+            strict_field(params, 'Y'),
+            strict_field(params, 'Z'),
+            strict_field(params, 'F'),
+        ) else {
+            return line.to_string();
+        };
+        let target = Vector3::new(x, y, z);
+        let bounded = self
+            .kinematics
+            .feedrate_for_tool_speed(&last, &target, tool_speed_mm_s);
+        if !(bounded.is_finite() && bounded > 0.0 && bounded < feed) {
+            return line.to_string();
+        }
+        let Some(feed_text) = crate::arm::command::number(bounded) else {
+            return line.to_string();
+        };
+        let feed_word = format!("F{feed_text}");
+        line.split_whitespace()
+            .map(|w| {
+                if w.starts_with('F') {
+                    feed_word.as_str()
+                } else {
+                    w
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
     /// Checks a typed command (the stream encodes it the same way before sending).
     pub fn check_command(
         &mut self,

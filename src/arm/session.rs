@@ -378,7 +378,12 @@ impl Session {
 
     fn send_everywhere(&mut self, now: f64, outgoing: &Outgoing) -> Result<(), SessionError> {
         let comment = format!("{:?}", outgoing.slot).to_lowercase();
-        let line = match self.gate.check(now, &outgoing.line) {
+        // The gate's speed limit is the stream's with a quarter more (`SafetyLimits::cover_stream`): a move whose
+        // step grew while it waited gets the F that keeps the tool at the stream's speed.
+        let bounded = self
+            .gate
+            .bound_tool_speed(&outgoing.line, self.config.safety.max_speed_mm_s / 1.25);
+        let line = match self.gate.check(now, &bounded) {
             Ok(line) => line,
             Err(violation) => {
                 // The line never leaves: it must not wait for an answer either.

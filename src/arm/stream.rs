@@ -210,14 +210,14 @@ impl CommandStream {
         self.queue.is_empty() && self.in_flight.is_empty()
     }
 
-    /// Queues one command. A motion or wrist target replaces a waiting one of its kind. A move gets
-    /// `move_reply_timeout_s`: the firmware answers it only once its last segment is planned, which takes as long
-    /// as the motion ahead of it.
+    /// Queues one command. A motion or wrist target replaces a waiting one of its kind. Both get
+    /// `move_reply_timeout_s`: the firmware answers a move only once its last segment is planned, and reads
+    /// nothing behind it meanwhile, which takes as long as the motion ahead.
     pub fn submit(&mut self, command: &ArmCommand) -> Result<(), EncodeError> {
         let body = command.to_gcode()?;
         let slot = slot_of(command);
         self.submit_gcode(slot, body);
-        if slot == Slot::Position {
+        if slot != Slot::Ordered {
             let timeout_s = self
                 .config
                 .reply_timeout_s
