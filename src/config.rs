@@ -464,6 +464,10 @@ const KEY_DOCS: &[(&str, &str)] = &[
         "After an E23 (firmware queue full) nothing is sent for this long, s.",
     ),
     (
+        "session.stream.move_reply_timeout_s",
+        "A move or wrist target unanswered this long is given up, s (the firmware answers it once it is planned).",
+    ),
+    (
         "session.safety",
         "The safety gate every line passes before any device: finite, reachable, bounded step, wrist 0-180.",
     ),

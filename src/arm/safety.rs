@@ -454,9 +454,15 @@ mod tests {
                 .as_str(),
             "#5 G0 X200 Y0 Z150 F2000"
         );
-        // One tick at 30 Hz, 6 mm at 10800 mm/min: a normal streamed step.
-        assert!(gate.check(1.0 / 30.0, "#6 G0 X206 Y0 Z150 F10800").is_ok());
-        assert_eq!(gate.stats().passed, 7);
+        // One tick at 30 Hz, 6 mm at F3000: a normal streamed step (the tool at about 3.5 mm per joint degree).
+        assert!(gate.check(1.0 / 30.0, "#6 G0 X206 Y0 Z150 F3000").is_ok());
+        // The same F read as joint degrees per minute is far too fast for the tool.
+        assert!(matches!(
+            gate.check(2.0 / 30.0, "#7 G0 X212 Y0 Z150 F10800"),
+            Err(SafetyViolation::ToolTooFast { .. })
+        ));
+        gate.check(3.0 / 30.0, "#8 M2000").unwrap();
+        assert_eq!(gate.stats().passed, 8);
     }
 
     #[test]
@@ -484,7 +490,7 @@ mod tests {
     fn a_long_fast_step_is_refused_but_a_slow_one_passes() {
         let mut gate = gate();
         gate.check(0.0, "G0 X200 Y0 Z150 F2000").unwrap();
-        let jump = gate.check(0.01, "G0 X250 Y-100 Z80 F12000");
+        let jump = gate.check(0.01, "G0 X250 Y-100 Z80 F3000");
         assert!(
             matches!(jump, Err(SafetyViolation::StepTooLong { .. })),
             "{jump:?}"
@@ -493,7 +499,7 @@ mod tests {
         assert_eq!(gate.last_target_mm(), Some(Vector3::new(200.0, 0.0, 150.0)));
         assert!(gate.check(0.02, "G0 X250 Y-100 Z80 F1000").is_ok());
         // After enough time a fast move may cover the distance.
-        assert!(gate.check(2.0, "G0 X200 Y0 Z150 F12000").is_ok());
+        assert!(gate.check(2.0, "G0 X200 Y0 Z150 F3000").is_ok());
     }
 
     #[test]

@@ -438,9 +438,11 @@ mod tests {
             PlannerSettings::default(),
             JointAngles::new(90.0, 90.0, 10.0),
         );
-        // 60 deg at 30 deg/s: 2 s cruise-equivalent plus (30-2.5)/200 for the ramps.
+        // 60 deg at 30 deg/s and 200 deg/s², from half the jerk (2.5) to the slowest step rate (120/320 deg/s).
         assert!(planner.buffer_line(JointAngles::new(150.0, 90.0, 10.0), 30.0));
-        let expected = 60.0 / 30.0 + (30.0f64 - 2.5).powi(2) / (2.0 * 200.0) / 30.0 * 2.0;
+        let (v, a, v0, v1) = (30.0f64, 200.0, 2.5, 120.0 / 320.0);
+        let ramps = (v * v - v0 * v0) / (2.0 * a) + (v * v - v1 * v1) / (2.0 * a);
+        let expected = (v - v0) / a + (v - v1) / a + (60.0 - ramps) / v;
         let t = run_to_end(&mut planner);
         assert!((t - expected).abs() < 0.01, "{t} vs {expected}");
     }
