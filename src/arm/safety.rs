@@ -213,6 +213,12 @@ impl SafetyGate {
             return line.to_string();
         };
         let target = Vector3::new(x, y, z);
+        // Faster than the planner keeps over a stream the tool would not go anyway; asking for it only lengthens
+        // the segments and lets it overshoot the stream's speed.
+        let tool_speed_mm_s = tool_speed_mm_s.min(
+            crate::arm::emulator::PlannerSettings::for_mode(self.kinematics.effector)
+                .streamed_tool_speed_cap_mm_s(),
+        );
         let bounded = self
             .kinematics
             .feedrate_for_tool_speed(&last, &target, tool_speed_mm_s);

@@ -187,6 +187,9 @@ pub struct Session {
     gate: SafetyGate,
     /// Set by [`Self::stop`]: see [`Self::stop_latency_ms`].
     stop_latency_s: Option<f64>,
+    /// Set by the first fault (see [`is_fault`]): from then on nothing is sent until [`Self::stop`], since the
+    /// arm's state is unknown and a line after a missing answer could be one more move into trouble.
+    faulted: bool,
 }
 
 impl Session {
@@ -218,6 +221,7 @@ impl Session {
             events: Vec::new(),
             info: ArmIdentity::default(),
             stop_latency_s: None,
+            faulted: false,
         }
     }
 
@@ -327,6 +331,18 @@ impl Session {
         let mut new_events = Vec::new();
         loop {
             let now = self.clock.now_s();
+            // A line whose answer is overdue is a fault before anything more is sent: otherwise the next tick's
+            // lines would go out in the same call that finds the timeout.
+            for event in self.stream.check_timeouts(now) {
+                self.record(now, &event);
+                new_events.push(event);
+            }
+            if new_events.iter().any(is_fault) {
+                self.faulted = true;
+            }
+            if self.faulted {
+                return Ok(new_events);
+            }
             // An in-process device answers at once: one line at a time, so that after a fault nothing more has
             // gone out. A real one gets up to the in-flight limit (its answers take milliseconds).
             let burst = if self.primary.is_simulated() {
@@ -359,8 +375,9 @@ impl Session {
                 self.record(now, &event);
                 new_events.push(event);
             }
-            // After a fault nothing more goes out in this call: the caller decides (the run stops the arm).
+            // After a fault nothing more goes out until the caller's safe stop ([`Self::stop`]).
             if new_events.iter().any(is_fault) {
+                self.faulted = true;
                 return Ok(new_events);
             }
             // During an E23 back-off the stream holds its lines; looping on them would never end on a
@@ -577,11 +594,16 @@ impl Session {
         Ok(self.info.clone())
     }
 
+    /// Whether a fault stopped the sending (until [`Self::stop`]).
+    pub fn is_faulted(&self) -> bool {
+        self.faulted
+    }
+
     /// Lets the commands in flight be answered (at most the reply timeout).
     pub fn drain(&mut self) -> Result<(), SessionError> {
         let started = self.clock.now_s();
         let started_wall = Instant::now();
-        while !self.stream.is_idle() {
+        while !self.stream.is_idle() && !self.faulted {
             self.pump(Duration::from_millis(20))?;
             let now = self.clock.now_s();
             if self.waited_s(started, started_wall) > self.config.stream.reply_timeout_s {
@@ -599,6 +621,8 @@ impl Session {
 
     /// The safe stop: drop queued targets, quick stop, home slowly. Never fails; problems are reported.
     pub fn stop(&mut self) -> StopReport {
+        // The stop is what a fault leaves to send: the quick stop and the slow way home.
+        self.faulted = false;
         let mut report = StopReport {
             dropped_queued: self.stream.clear_queue(),
             ..StopReport::default()

@@ -31,7 +31,7 @@ pub struct StreamConfig {
 impl Default for StreamConfig {
     fn default() -> Self {
         StreamConfig {
-            max_in_flight: 2,
+            max_in_flight: 3,
             reply_timeout_s: 2.0,
             busy_backoff_s: 0.2,
             move_reply_timeout_s: 10.0,

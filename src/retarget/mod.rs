@@ -36,6 +36,10 @@ use crate::skeleton::{JOINT_COUNT, Pose};
 const FAR_LIMIT_MM: f64 = 10_000.0;
 /// The slowest commanded feedrate, so a tiny step still finishes in reasonable time, mm/s.
 const MIN_FEED_MM_S: f64 = 10.0;
+/// How much faster than its target's own speed a step is asked to go: the firmware's planner needs the headroom to
+/// finish a step within its tick (it accelerates and brakes within its look-ahead), else the arm falls a little
+/// further behind with every step.
+const CATCH_UP: f64 = 1.25;
 
 /// What the estimator knows about one frame.
 #[derive(Debug, Clone, Copy)]
@@ -247,13 +251,14 @@ impl<R: ReachableSet> Retargeter<R> {
     /// The mapped wrist the arm is asked to follow this tick: for `workspace` the reach point after the amplitude
     /// gain (which this advances by one tick), for `affine` [`Self::map_wrist`].
     fn follow_target(&mut self, v_in_robot_m: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
+        let step_speed_mm_s = self.step_speed_mm_s();
         let mapped = match &self.workspace {
             Some(workspace) => {
                 let reach = workspace::unit_ball(&(v_in_robot_m / self.arm_length_m()));
                 let (gained, gain) = self.gain.apply(
                     &reach,
                     &workspace.semi_axes_mm,
-                    self.config.max_speed_mm_s,
+                    step_speed_mm_s,
                     self.config.tick_s(),
                 );
                 (workspace.robot_from_reach(&gained), gain)
@@ -333,7 +338,9 @@ impl<R: ReachableSet> Retargeter<R> {
             return tick;
         };
 
-        let max_step_mm = self.config.max_step_mm() * speed_factor;
+        // The arm keeps no more than its planner's streamed speed, whatever the configuration allows: a target
+        // asked to go faster would only fall behind.
+        let max_step_mm = self.step_speed_mm_s() * self.config.tick_s() * speed_factor;
         let position = self.step_towards(&goal, max_step_mm);
         let wrist_goal = self.wrist_goal(observation.joints_in_human, position.as_ref());
         let max_wrist_step =
@@ -357,9 +364,9 @@ impl<R: ReachableSet> Retargeter<R> {
         }
         let new_position = position.unwrap_or(self.commanded_in_robot_mm);
         let step_mm = (new_position - self.commanded_in_robot_mm).norm();
-        let feed_mm_s = (step_mm / self.config.tick_s())
+        let feed_mm_s = (CATCH_UP * step_mm / self.config.tick_s())
             .max(MIN_FEED_MM_S)
-            .min(self.config.max_speed_mm_s);
+            .min(self.tool_speed_mm_s());
         let feedrate_mm_min = self.reach.feedrate_for_tool_speed(
             &self.commanded_in_robot_mm,
             &new_position,
@@ -376,6 +383,20 @@ impl<R: ReachableSet> Retargeter<R> {
             move_wrist,
         });
         tick
+    }
+
+    /// The tool speed the commands keep to, mm/s: `max_speed_mm_s`, or less where the device's planner cannot
+    /// keep more over a stream of moves ([`ReachableSet::streamed_tool_speed_cap_mm_s`]).
+    pub fn tool_speed_mm_s(&self) -> f64 {
+        self.config
+            .max_speed_mm_s
+            .min(self.reach.streamed_tool_speed_cap_mm_s())
+    }
+
+    /// How fast the commanded target may move, mm/s: [`Self::tool_speed_mm_s`] less the planner's headroom
+    /// ([`CATCH_UP`]), so that the arm keeps up with its targets instead of falling behind them.
+    pub fn step_speed_mm_s(&self) -> f64 {
+        self.tool_speed_mm_s() / CATCH_UP
     }
 
     fn update_scale(&mut self, joints_in_human: &Pose) {

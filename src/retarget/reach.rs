@@ -35,6 +35,12 @@ pub trait ReachableSet {
     ) -> f64 {
         tool_speed_mm_s * 60.0
     }
+
+    /// The fastest tool speed a stream of short moves keeps on this device, mm/s: unbounded for a set without a
+    /// motion planner.
+    fn streamed_tool_speed_cap_mm_s(&self) -> f64 {
+        f64::INFINITY
+    }
 }
 
 /// The firmware's own reachable set.
@@ -65,6 +71,12 @@ impl ReachableSet for Kinematics {
         tool_speed_mm_s: f64,
     ) -> f64 {
         Kinematics::feedrate_for_tool_speed(self, from_in_robot_mm, to_in_robot_mm, tool_speed_mm_s)
+    }
+
+    /// The firmware planner's look-ahead bound for the current end-effector mode
+    /// ([`crate::arm::emulator::PlannerSettings::streamed_tool_speed_cap_mm_s`]).
+    fn streamed_tool_speed_cap_mm_s(&self) -> f64 {
+        crate::arm::emulator::PlannerSettings::for_mode(self.effector).streamed_tool_speed_cap_mm_s()
     }
 }
 

@@ -399,9 +399,7 @@ fn a_port_that_vanishes_mid_run_ends_with_a_clear_message() {
     );
     assert!(stderr.contains("stop:"), "no stop report: {stderr}");
     // After the 60 lines the far side took, the host sent at most what the flow control already allowed in flight
-    // (2 lines) and, when a missing answer times out before the write fails, one tick's pair (wrist and position)
-    // per timeout until the stream gives up, then only the safe stop. Which of the two happens first depends on
-    // the machine's load; the bound covers both.
+    // (2 lines), then only the safe stop: the first missing answer (or the failed write) ends the sending.
     let log = std::fs::read_to_string(dir.path().join("run.gcode")).unwrap();
     let after: Vec<&str> = log.lines().skip(60).collect();
     eprintln!("logged after the hang-up: {after:?}");
@@ -411,7 +409,7 @@ fn a_port_that_vanishes_mid_run_ends_with_a_clear_message() {
             !(l.contains(" M2000") || l.contains("G0 X200 Y0 Z150 F1000") || l.contains(" G2203"))
         })
         .count();
-    assert!(not_stop <= 2 + 2 * 2, "{after:?}");
+    assert!(not_stop <= 2, "{after:?}");
     assert!(after.iter().any(|l| l.contains(" M2000")), "{after:?}");
     no_partial_files(dir.path());
 }

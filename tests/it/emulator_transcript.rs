@@ -2,7 +2,7 @@
 //! are exactly what the firmware must print in response (nothing more). `//` starts a note. Each test names the
 //! firmware code (SwiftProForArduino v3.2, `lib/Marlin/`) it mirrors.
 use esfp::arm::emulator::{Emulator, EmulatorConfig, IdealPlant};
-use esfp::arm::{Kinematics, Plant, Reply};
+use esfp::arm::{Kinematics, Plant};
 
 fn run(emulator: &mut Emulator<IdealPlant>, script: &str) {
     let mut pending: Vec<String> = Vec::new();

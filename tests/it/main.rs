@@ -10,6 +10,7 @@ mod config_file;
 mod demo_chain;
 mod emulator_fuzz;
 mod emulator_pty;
+mod emulator_timing;
 mod emulator_transcript;
 mod estimate_inputs;
 mod estimate_reference;

@@ -39,7 +39,7 @@ use nalgebra::Vector3;
 use crate::arm::command::ErrorCode;
 use crate::arm::kinematics::{EndEffector, JointAngles, Kinematics};
 
-pub use planner::{JointPlanner, PlannerSettings};
+pub use planner::{JointPlanner, PlannerSettings, SEGMENTS_PER_SECOND};
 pub use plant::{IdealPlant, Plant};
 use request::{
     Request, blr, error_line, fixed, flag, from_polar, ok_line, parse_request, split_id, to_polar,
@@ -978,7 +978,6 @@ impl<P: Plant> Emulator<P> {
 /// `line_to_destination`: `steps = max(1, int(SEGMENTS_PER_SECOND * seconds))` with seconds = d / (F/60) and 100
 /// segments per second.
 pub fn segment_count(distance_mm: f64, feedrate_mm_per_min: f64) -> u64 {
-    const SEGMENTS_PER_SECOND: f64 = 100.0;
     let seconds = distance_mm / (feedrate_mm_per_min / 60.0);
     let steps = (SEGMENTS_PER_SECOND * seconds).floor();
     if steps.is_finite() && steps >= 1.0 {

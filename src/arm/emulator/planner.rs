@@ -22,6 +22,10 @@ use std::collections::VecDeque;
 
 use crate::arm::kinematics::{EndEffector, JointAngles};
 
+/// Segments per second of a move's nominal Cartesian time d / (F/60) (Marlin_main.cpp `line_to_destination`,
+/// SEGMENTS_PER_SECOND): a G0/G1 of length d at F is cut into max(1, ⌊100·d/(F/60)⌋) blocks.
+pub const SEGMENTS_PER_SECOND: f64 = 100.0;
+
 /// Planner numbers of one end-effector mode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlannerSettings {
@@ -66,6 +70,22 @@ impl PlannerSettings {
             minimum_speed_deg_s: 0.05,
             minimum_step_rate: 120.0,
         }
+    }
+}
+
+impl PlannerSettings {
+    /// The fastest tool speed, mm/s, that a stream of moves can keep when each move's F is the one that moves
+    /// its tool at that speed (F/60 deg/s times the tool's mm per joint degree, as the host chooses it).
+    ///
+    /// Why: such a move's segments are F/6000 mm of tool travel each, so the look-ahead (the planner's last block
+    /// must end at rest, and a full buffer holds `capacity` blocks) sees (capacity − 1)·F/6000 mm ahead; the tool
+    /// may go no faster than it can brake within that, at the joint acceleration times the same mm per degree.
+    /// With F = 60·v/k (k mm/deg) the condition v² ≤ 2·(a·k)·(capacity − 1)·(60·v/k)/6000 gives
+    /// v ≤ 2·a·(capacity − 1)/[`SEGMENTS_PER_SECOND`], whatever k is: 44 mm/s in normal mode (200 deg/s², 12
+    /// blocks), 5.5 mm/s in the slow modes. A target asked to move faster is followed at √(v_cap·v) at most, and
+    /// falls behind.
+    pub fn streamed_tool_speed_cap_mm_s(&self) -> f64 {
+        2.0 * self.acceleration_deg_s2 * self.capacity.saturating_sub(1) as f64 / SEGMENTS_PER_SECOND
     }
 }
 
