@@ -67,6 +67,11 @@ pub trait Sink {
     }
     /// Starts [`Self::max_queue_wait_s`] afresh (after the start-up, whose waits for motion are not streaming).
     fn reset_max_queue_wait(&mut self) {}
+    /// Whether a simulated device still has lines to read or run, or is moving (always `false` for a real one,
+    /// whose state the host only learns from its answers).
+    fn is_busy(&self) -> bool {
+        false
+    }
 }
 
 /// A line-protocol device simulated in the same process (the firmware emulator driving a plant).
@@ -82,6 +87,10 @@ pub trait LineDevice {
         None
     }
     fn reset_max_queue_wait(&mut self) {}
+    /// Whether lines wait to be read or run, or the arm moves.
+    fn is_busy(&self) -> bool {
+        false
+    }
 }
 
 impl<P: Plant> LineDevice for Emulator<P> {
@@ -109,6 +118,10 @@ impl<P: Plant> LineDevice for Emulator<P> {
 
     fn reset_max_queue_wait(&mut self) {
         Emulator::reset_max_queue_wait(self);
+    }
+
+    fn is_busy(&self) -> bool {
+        self.queue_len() > 0 || self.unread_lines() > 0 || self.is_moving()
     }
 }
 
@@ -268,6 +281,10 @@ impl<D: LineDevice> Sink for EmulatorSink<D> {
 
     fn reset_max_queue_wait(&mut self) {
         self.device.reset_max_queue_wait();
+    }
+
+    fn is_busy(&self) -> bool {
+        self.device.is_busy()
     }
 }
 

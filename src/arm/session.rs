@@ -580,6 +580,23 @@ impl Session {
                 z,
             });
         }
+        // On a simulated clock, the twin mirroring a port got the start-up while the clock stood still (the
+        // port answers in its own time): let it finish (the firmware's M17 alone waits 1 s) before streaming,
+        // so that it starts from rest like the device it mirrors.
+        if self.clock.is_simulated() {
+            let waiting_from_s = self.clock.now_s();
+            while self.primary.is_busy() || self.mirrors.iter().any(|m| m.is_busy()) {
+                let now = self.clock.now_s();
+                if now - waiting_from_s > self.config.motion_timeout_s {
+                    return Err(SessionError::StillMoving {
+                        device: self.device(),
+                        timeout_s: self.config.motion_timeout_s,
+                    });
+                }
+                self.clock.wait_until(now + SIM_WAIT_STEP_S);
+                self.pump(Duration::ZERO)?;
+            }
+        }
         // Waits for the homing move are not streaming: the stop latency is measured from here on.
         self.primary.reset_max_queue_wait();
         for mirror in self.mirrors.iter_mut() {

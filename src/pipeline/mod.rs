@@ -255,8 +255,10 @@ impl RunConfig {
         }
         speeds_mm_s.sort_by(f64::total_cmp);
         let needed_mm_s = percentile(&speeds_mm_s, 0.99);
-        if needed_mm_s.is_finite() && needed_mm_s > self.retarget.max_speed_mm_s {
-            (self.retarget.max_speed_mm_s / needed_mm_s).max(SLOWEST_PLAYBACK)
+        // The speed the commands really keep: the firmware's planner may allow less than `max_speed_mm_s`.
+        let limit_mm_s = dry_run.step_speed_mm_s();
+        if needed_mm_s.is_finite() && needed_mm_s > limit_mm_s {
+            (limit_mm_s / needed_mm_s).max(SLOWEST_PLAYBACK)
         } else {
             1.0
         }
