@@ -424,6 +424,18 @@ impl Kinematics {
         (worst > 0.0 && worst.is_finite()).then_some(worst)
     }
 
+    /// The joint-space distance between the solutions at two points, degrees (√(ΔB²+ΔL²+ΔR²), the length the
+    /// firmware's planner gives a block); `None` where either has no solution.
+    pub fn joint_distance_deg(&self, from_mm: &Vector3<f64>, to_mm: &Vector3<f64>) -> Option<f64> {
+        let a = self.inverse_unchecked(from_mm).ok()?;
+        let b = self.inverse_unchecked(to_mm).ok()?;
+        Some(
+            (b.base_deg - a.base_deg)
+                .hypot(b.lower_deg - a.lower_deg)
+                .hypot(b.upper_deg - a.upper_deg),
+        )
+    }
+
     /// The G-code F for a straight move `from_mm` → `to_mm` whose tool moves at most `tool_speed_mm_s`: the
     /// firmware reads F (nominally mm/min) as degrees per minute along the joint-space path, so F is chosen from
     /// the joint-space rate along the step ([`Self::tool_mm_per_joint_deg`]). An empty or unsolvable step gets

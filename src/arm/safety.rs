@@ -179,6 +179,11 @@ impl SafetyGate {
         self.stats
     }
 
+    /// The end-effector mode the gate checks for (it follows `M2400`).
+    pub fn effector(&self) -> EndEffector {
+        self.kinematics.effector
+    }
+
     /// The last move target the gate passed, robot frame, mm.
     pub fn last_target_mm(&self) -> Option<Vector3<f64>> {
         self.last_move.map(|(_, target)| target)
@@ -213,12 +218,6 @@ impl SafetyGate {
             return line.to_string();
         };
         let target = Vector3::new(x, y, z);
-        // Faster than the planner keeps over a stream the tool would not go anyway; asking for it only lengthens
-        // the segments and lets it overshoot the stream's speed.
-        let tool_speed_mm_s = tool_speed_mm_s.min(
-            crate::arm::emulator::PlannerSettings::for_mode(self.kinematics.effector)
-                .streamed_tool_speed_cap_mm_s(),
-        );
         let bounded = self
             .kinematics
             .feedrate_for_tool_speed(&last, &target, tool_speed_mm_s);

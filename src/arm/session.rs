@@ -320,7 +320,25 @@ impl Session {
             .unwrap_or(&[])
     }
 
+    /// Queues a command for the stream. A move's answer may take its own motion as well (a long one, like the
+    /// way home, is answered only once most of it has run): its timeout is `move_reply_timeout_s` plus twice its
+    /// nominal joint-space time from the last target sent (the planner's ramps and look-ahead stretch it).
     pub fn submit(&mut self, command: &ArmCommand) -> Result<(), SessionError> {
+        if let ArmCommand::MoveTo {
+            target_mm,
+            feedrate_mm_per_min,
+        } = command
+            && let Some(from) = self.gate.last_target_mm()
+        {
+            let kinematics = Kinematics::new(self.gate.effector());
+            let motion_s = kinematics
+                .joint_distance_deg(&from, target_mm)
+                .map_or(0.0, |deg| deg / (feedrate_mm_per_min / 60.0).max(1e-3));
+            let stream = &self.config.stream;
+            let timeout_s =
+                stream.reply_timeout_s.max(stream.move_reply_timeout_s) + 2.0 * motion_s;
+            return Ok(self.stream.submit_with_timeout(command, timeout_s)?);
+        }
         Ok(self.stream.submit(command)?)
     }
 

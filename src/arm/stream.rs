@@ -23,8 +23,9 @@ pub struct StreamConfig {
     pub reply_timeout_s: f64,
     /// After an E23 (firmware queue full) nothing is sent for this long, s. Default 0.2.
     pub busy_backoff_s: f64,
-    /// A move unanswered for this long is given up, s. Default 10: the firmware answers a move once its last
-    /// segment is in the planner, which a move behind others reaches only as the arm gets there.
+    /// A move unanswered for this long beyond its own motion time is given up, s. Default 2: the firmware answers
+    /// a move once its last segment is in the planner, which a streamed move (the host keeps them about a tick
+    /// long, see `Session::submit`) reaches within the few lines ahead of it.
     pub move_reply_timeout_s: f64,
 }
 
@@ -34,7 +35,7 @@ impl Default for StreamConfig {
             max_in_flight: 3,
             reply_timeout_s: 2.0,
             busy_backoff_s: 0.2,
-            move_reply_timeout_s: 10.0,
+            move_reply_timeout_s: 2.0,
         }
     }
 }
@@ -380,8 +381,14 @@ impl CommandStream {
         }
     }
 
+    /// Takes the line answered by `id`. The firmware answers its queue in order, so a line sent before it and
+    /// still waiting will never be answered (the UART dropped it): it is made overdue, and the next
+    /// [`Self::check_timeouts`] reports it.
     fn take_in_flight(&mut self, id: u32) -> Option<InFlight> {
         let index = self.in_flight.iter().position(|f| f.id == id)?;
+        for earlier in self.in_flight.iter_mut().take(index) {
+            earlier.timeout_s = f64::NEG_INFINITY;
+        }
         self.in_flight.remove(index)
     }
 
@@ -559,6 +566,23 @@ mod tests {
         assert!(matches!(
             stream.on_line("$2 ok late", 3.0),
             StreamEvent::Stray { .. }
+        ));
+    }
+
+    #[test]
+    fn an_answer_that_overtakes_an_earlier_line_makes_that_line_a_timeout() {
+        let mut stream = CommandStream::new(StreamConfig::default());
+        stream.submit_gcode(Slot::Ordered, "P2203");
+        stream.submit_gcode(Slot::Ordered, "P2204");
+        stream.next_line(0.0).unwrap();
+        stream.next_line(0.0).unwrap();
+        assert!(matches!(
+            stream.on_line("$2 ok V3.2", 0.01),
+            StreamEvent::Acked { id: 2, .. }
+        ));
+        assert!(matches!(
+            stream.check_timeouts(0.01).as_slice(),
+            [StreamEvent::TimedOut { id: 1, .. }]
         ));
     }
 
