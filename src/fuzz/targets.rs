@@ -13,6 +13,7 @@ use super::{Outcome, shape};
 use crate::arm::command::{ArmCommand, DeviceInfo, Reply};
 use crate::arm::emulator::{Emulator, EmulatorConfig, IdealPlant};
 use crate::arm::kinematics::{EndEffector, JointAngles, Kinematics};
+use crate::arm::safety::{SafetyGate, SafetyLimits};
 use crate::arm::session::parse_xyz;
 use crate::arm::stream::{CommandStream, Slot, StreamConfig};
 use crate::estimate::joints_file::{self, JointsFile, JointsMeta};
@@ -201,13 +202,21 @@ fn gcode_seeds() -> Vec<Vec<u8>> {
 }
 
 /// Feeds lines to a fresh emulator, letting time pass between them; checks every reply is one the host parser
-/// understands and the commanded joints stay finite and within the firmware's limits.
+/// understands, the commanded joints stay finite, and only a line the safety gate refuses can take them outside
+/// the firmware's limits (the firmware does not check `G2202 N0–N2`, so the emulator must not either; the host
+/// never sends such a line).
 fn gcode(input: &[u8]) -> Outcome {
     let text = String::from_utf8_lossy(input);
     let mut emulator = Emulator::new(IdealPlant::at_home(), EmulatorConfig::default());
     let kinematics = Kinematics::default();
+    let mut gate = SafetyGate::new(SafetyLimits::default());
+    let mut t_s = 0.0;
+    // Once a refused line has moved the arm, the state is one the host never produces.
+    let mut unchecked_motion = false;
     let mut kinds: Vec<&'static str> = Vec::new();
     for (n, line) in text.split('\n').take(MAX_LINES).enumerate() {
+        let passed = gate.check(t_s, line).is_ok();
+        let joints_before = emulator.commanded_joints();
         let mut replies = emulator.receive_line(line);
         // Time between lines from the input itself, including the odd values a broken clock gives.
         let dt_s = match line.len() % 9 {
@@ -216,6 +225,9 @@ fn gcode(input: &[u8]) -> Outcome {
             k => 0.04 * k as f64,
         };
         replies.extend(emulator.advance(dt_s));
+        if dt_s > 0.0 {
+            t_s += dt_s;
+        }
         for reply in &replies {
             let parsed = Reply::parse(reply);
             assert!(
@@ -229,9 +241,16 @@ fn gcode(input: &[u8]) -> Outcome {
         }
         let joints = emulator.commanded_joints();
         assert!(joints.is_finite(), "line {n}: commanded joints {joints:?}");
+        let accepted = replies
+            .iter()
+            .any(|r| matches!(Reply::parse(r), Reply::Ok { .. }));
+        if !passed && (accepted || joints != joints_before) {
+            unchecked_motion = true;
+        }
         assert!(
-            kinematics.check_limits(&joints).is_ok(),
-            "line {n} {line:?}: commanded joints {joints:?} outside the limits"
+            unchecked_motion || kinematics.check_limits(&joints).is_ok(),
+            "line {n} {line:?}: the safety gate passed every line that moved the arm, yet the commanded joints \
+             {joints:?} are outside the limits"
         );
         let wrist = emulator.commanded_wrist_deg();
         assert!(
