@@ -465,7 +465,11 @@ const KEY_DOCS: &[(&str, &str)] = &[
     ),
     (
         "session.stream.move_reply_timeout_s",
-        "A move or wrist target unanswered this long is given up, s (the firmware answers it once it is planned).",
+        "A move or wrist target unanswered this long beyond its own motion is given up, s (the firmware answers it once it is planned).",
+    ),
+    (
+        "session.stream.max_stop_latency_s",
+        "The stated quick-stop latency bound, s: no move is sent while the motion in flight would exceed it.",
     ),
     (
         "session.safety",

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use crate::arm::command::{ArmCommand, DeviceInfo, EncodeError};
+use crate::arm::emulator::PlannerSettings;
 use crate::arm::kinematics::{EndEffector, Kinematics};
 use crate::arm::link::{Sink, SinkError};
 use crate::arm::safety::{SafetyGate, SafetyLimits, SafetyStats, SafetyViolation};
@@ -292,11 +293,16 @@ impl Session {
             .or_else(|| self.mirrors.iter().find_map(|m| m.max_tool_speed_mm_s()))
     }
 
+    /// The stated bound on [`Self::stop_latency_ms`], ms ([`StreamConfig::stop_latency_bound_s`], which the flow
+    /// control keeps the queued motion under).
+    pub fn stop_latency_bound_ms(&self) -> f64 {
+        self.config.stream.stop_latency_bound_s() * 1000.0
+    }
+
     /// How long a quick stop takes to reach the arm's motion, ms, measured in the twin: the longest any line
     /// waited in the firmware's queue while streaming (an `M2000` sent then would have waited as long, since the
     /// firmware queues it like any line), or the stop's own `M2000` if that waited longer. Known after
     /// [`Self::stop`]; for a real arm without a twin mirror, the wall time to the `M2000`'s answer.
-    /// [`StreamConfig::stop_latency_bound_s`] is the bound the flow control keeps it under.
     pub fn stop_latency_ms(&self) -> Option<f64> {
         self.stop_latency_s.map(|s| s * 1000.0)
     }
@@ -322,7 +328,8 @@ impl Session {
 
     /// Queues a command for the stream. A move's answer may take its own motion as well (a long one, like the
     /// way home, is answered only once most of it has run): its timeout is `move_reply_timeout_s` plus twice its
-    /// nominal joint-space time from the last target sent (the planner's ramps and look-ahead stretch it).
+    /// firmware time from rest from the last target sent (the look-ahead can stretch it), and that time counts
+    /// towards the stop-latency bound ([`StreamConfig::max_stop_latency_s`]).
     pub fn submit(&mut self, command: &ArmCommand) -> Result<(), SessionError> {
         if let ArmCommand::MoveTo {
             target_mm,
@@ -330,14 +337,17 @@ impl Session {
         } = command
             && let Some(from) = self.gate.last_target_mm()
         {
-            let kinematics = Kinematics::new(self.gate.effector());
-            let motion_s = kinematics
+            let effector = self.gate.effector();
+            let motion_s = Kinematics::new(effector)
                 .joint_distance_deg(&from, target_mm)
-                .map_or(0.0, |deg| deg / (feedrate_mm_per_min / 60.0).max(1e-3));
+                .map_or(0.0, |deg| {
+                    PlannerSettings::for_mode(effector)
+                        .move_time_from_rest_s(deg, feedrate_mm_per_min / 60.0)
+                });
             let stream = &self.config.stream;
             let timeout_s =
                 stream.reply_timeout_s.max(stream.move_reply_timeout_s) + 2.0 * motion_s;
-            return Ok(self.stream.submit_with_timeout(command, timeout_s)?);
+            return Ok(self.stream.submit_move(command, timeout_s, motion_s)?);
         }
         Ok(self.stream.submit(command)?)
     }

@@ -27,6 +27,10 @@ pub struct StreamConfig {
     /// a move once its last segment is in the planner, which a streamed move (the host keeps them about a tick
     /// long, see `Session::submit`) reaches within the few lines ahead of it.
     pub move_reply_timeout_s: f64,
+    /// The stated bound on the quick-stop latency, s. Default 0.25. `M2000` runs only after the lines ahead of it
+    /// in the firmware's queue are planned, so a move is not sent while the predicted motion of the moves in
+    /// flight and its own would exceed this (one move always may go); see [`Self::stop_latency_bound_s`].
+    pub max_stop_latency_s: f64,
 }
 
 impl Default for StreamConfig {
@@ -36,26 +40,18 @@ impl Default for StreamConfig {
             reply_timeout_s: 2.0,
             busy_backoff_s: 0.2,
             move_reply_timeout_s: 2.0,
+            max_stop_latency_s: 0.25,
         }
     }
 }
 
 impl StreamConfig {
-    /// The longest a quick stop can wait before it stops the arm. The firmware queues `M2000` like any line and
-    /// reads it only after the lines ahead of it are planned; the stream has at most `max_in_flight` lines out
-    /// (the stop waits for a free slot, then behind the others), and a streamed line is planned within its own
-    /// motion time `line_motion_s` (its last segment enters the planner no later than its first ones end).
-    pub fn stop_latency_bound_s(&self, line_motion_s: f64) -> f64 {
-        self.max_in_flight.max(1) as f64 * line_motion_s.max(0.0)
-    }
-
-    /// The most lines in flight that keep [`Self::stop_latency_bound_s`] within `max_stop_latency_s` for lines
-    /// of `line_motion_s` (at least 1; at most 3, so that the stop itself fits the firmware's queue of 4).
-    pub fn in_flight_for_stop_latency(max_stop_latency_s: f64, line_motion_s: f64) -> usize {
-        if !(line_motion_s > 0.0) || !max_stop_latency_s.is_finite() {
-            return 1;
-        }
-        ((max_stop_latency_s / line_motion_s).floor().max(1.0) as usize).min(3)
+    /// The longest a quick stop waits before it stops the arm, s: the firmware queues `M2000` like any line and
+    /// reads it only after the lines ahead of it are planned, which the motion of the moves in flight bounds;
+    /// the stream keeps that predicted motion within `max_stop_latency_s` (a single longer move excepted, like
+    /// the way home, which is never streamed behind others).
+    pub fn stop_latency_bound_s(&self) -> f64 {
+        self.max_stop_latency_s
     }
 }
 
@@ -149,6 +145,8 @@ struct Queued {
     body: String,
     /// Overrides the configured reply timeout (a long move is answered late).
     timeout_s: Option<f64>,
+    /// Predicted firmware motion of the line, s (0 for what does not move the tool).
+    motion_s: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -158,6 +156,7 @@ struct InFlight {
     body: String,
     sent_at_s: f64,
     timeout_s: f64,
+    motion_s: f64,
 }
 
 /// One line to write to the link.
@@ -169,6 +168,8 @@ pub struct Outgoing {
     pub body: String,
     /// How long an answer may take, s.
     pub timeout_s: f64,
+    /// Predicted firmware motion of the line, s.
+    pub motion_s: f64,
     /// The full line without the newline, e.g. `#7 G0 X200.00 Y0.00 Z150.00 F3000`.
     pub line: String,
 }
@@ -243,6 +244,35 @@ impl CommandStream {
         Ok(())
     }
 
+    /// `submit_with_timeout` for a move whose firmware motion is predicted to take `motion_s` (see
+    /// [`StreamConfig::max_stop_latency_s`]).
+    pub fn submit_move(
+        &mut self,
+        command: &ArmCommand,
+        timeout_s: f64,
+        motion_s: f64,
+    ) -> Result<(), EncodeError> {
+        self.submit_with_timeout(command, timeout_s)?;
+        if let Some(last) = self.queue.back_mut() {
+            last.motion_s = motion_s.max(0.0);
+        }
+        Ok(())
+    }
+
+    /// The predicted motion of the lines in flight, s.
+    pub fn motion_in_flight_s(&self) -> f64 {
+        self.in_flight.iter().map(|f| f.motion_s).sum()
+    }
+
+    /// Whether the head of the queue may go now as far as the stop-latency bound goes.
+    fn within_stop_latency(&self) -> bool {
+        let Some(head) = self.queue.front() else {
+            return true;
+        };
+        self.in_flight.is_empty()
+            || self.motion_in_flight_s() + head.motion_s <= self.config.max_stop_latency_s
+    }
+
     /// Queues an already-encoded body (G-code without id), for replaying logs.
     pub fn submit_gcode(&mut self, slot: Slot, body: impl Into<String>) {
         self.stats.submitted += 1;
@@ -257,6 +287,7 @@ impl CommandStream {
             slot,
             body: body.into(),
             timeout_s: None,
+            motion_s: 0.0,
         });
     }
 
@@ -282,11 +313,15 @@ impl CommandStream {
         !self.queue.is_empty()
             && self.in_flight.len() < self.config.max_in_flight
             && now_s >= self.paused_until_s
+            && self.within_stop_latency()
     }
 
     /// The next line to send now, if the flow control allows one.
     pub fn next_line(&mut self, now_s: f64) -> Option<Outgoing> {
-        if self.in_flight.len() >= self.config.max_in_flight || now_s < self.paused_until_s {
+        if self.in_flight.len() >= self.config.max_in_flight
+            || now_s < self.paused_until_s
+            || !self.within_stop_latency()
+        {
             return None;
         }
         let queued = self.queue.pop_front()?;
@@ -299,6 +334,7 @@ impl CommandStream {
             body: queued.body.clone(),
             sent_at_s: now_s,
             timeout_s: queued.timeout_s.unwrap_or(self.config.reply_timeout_s),
+            motion_s: queued.motion_s,
         });
         self.stats.sent += 1;
         Some(Outgoing {
@@ -307,6 +343,7 @@ impl CommandStream {
             body: queued.body,
             line,
             timeout_s: queued.timeout_s.unwrap_or(self.config.reply_timeout_s),
+            motion_s: queued.motion_s,
         })
     }
 
@@ -321,6 +358,7 @@ impl CommandStream {
             body: sent.body.clone(),
             sent_at_s: now_s,
             timeout_s: sent.timeout_s,
+            motion_s: sent.motion_s,
         });
     }
 
@@ -432,6 +470,7 @@ impl CommandStream {
                         slot: flight.slot,
                         body: flight.body.clone(),
                         timeout_s: Some(flight.timeout_s),
+                        motion_s: flight.motion_s,
                     });
                 }
                 StreamEvent::Busy {

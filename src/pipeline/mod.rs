@@ -361,6 +361,8 @@ pub struct RunSummary {
     pub max_tool_speed_mm_s: Option<f64>,
     /// Quick-stop latency measured in the twin, ms (`Session::stop_latency_ms`).
     pub stop_latency_ms: Option<f64>,
+    /// The bound the flow control keeps it under, ms (`session.stream.max_stop_latency_s`).
+    pub stop_latency_bound_ms: f64,
 }
 
 /// Which clock a run went on.
@@ -585,6 +587,7 @@ pub fn run_source(
     summary.rejected_e26 = stats.rejected_e26;
     summary.max_tool_speed_mm_s = session.twin_max_tool_speed_mm_s();
     summary.stop_latency_ms = session.stop_latency_ms();
+    summary.stop_latency_bound_ms = session.stop_latency_bound_ms();
     summary.lines_sent = stats.sent;
     summary.superseded = stats.superseded;
     summary.timed_out = stats.timed_out;

@@ -81,6 +81,23 @@ fn a_run_into_the_twin_starts_streams_stops_and_logs() {
         summary.clipped_share * 100.0
     );
     assert!(summary.tracking_error_mm_mean < 5.0);
+    assert_eq!(summary.rejected_e26, 0);
+    // On the firmware's clock: the tool (the twin's tool site) keeps to the speed the commands keep, the
+    // planner's streamed cap below the configured 200 mm/s, and a quick stop waits no longer than the bound.
+    let stream_speed_mm_s = esfp::arm::emulator::PlannerSettings::default()
+        .streamed_tool_speed_cap_mm_s()
+        .min(RunConfig::default().retarget.max_speed_mm_s);
+    let tool_speed = summary.max_tool_speed_mm_s.unwrap();
+    eprintln!(
+        "max tool speed {tool_speed:.1} mm/s (stream {stream_speed_mm_s} mm/s), stop latency {:?} ms (bound {} ms)",
+        summary.stop_latency_ms, summary.stop_latency_bound_ms
+    );
+    assert!(tool_speed <= 1.1 * stream_speed_mm_s, "{tool_speed}");
+    let stop_latency_ms = summary.stop_latency_ms.unwrap();
+    assert!(
+        stop_latency_ms > 0.0 && stop_latency_ms <= summary.stop_latency_bound_ms,
+        "{stop_latency_ms}"
+    );
 
     let log = std::fs::read_to_string(&log_path).unwrap();
     let lines: Vec<&str> = log.lines().collect();

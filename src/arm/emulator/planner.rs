@@ -84,6 +84,20 @@ impl PlannerSettings {
     /// v ≤ 2·a·(capacity − 1)/[`SEGMENTS_PER_SECOND`], whatever k is: 44 mm/s in normal mode (200 deg/s², 12
     /// blocks), 5.5 mm/s in the slow modes. A target asked to move faster is followed at √(v_cap·v) at most, and
     /// falls behind.
+    /// The time of one move of `length_deg` along the joint path at `feed_deg_s` from rest to rest: a trapezoid
+    /// (or triangle) at the travel acceleration, ignoring the look-ahead cap and the jerk's start speed (which
+    /// only make it shorter, or longer for a long move at high F), s.
+    pub fn move_time_from_rest_s(&self, length_deg: f64, feed_deg_s: f64) -> f64 {
+        let a = self.acceleration_deg_s2.max(1e-9);
+        let v = feed_deg_s.max(1e-9);
+        let length = length_deg.max(0.0);
+        if length >= v * v / a {
+            length / v + v / a
+        } else {
+            2.0 * (length / a).sqrt()
+        }
+    }
+
     pub fn streamed_tool_speed_cap_mm_s(&self) -> f64 {
         2.0 * self.acceleration_deg_s2 * self.capacity.saturating_sub(1) as f64 / SEGMENTS_PER_SECOND
     }
