@@ -516,7 +516,10 @@ mod tests {
 
     #[test]
     fn at_most_n_in_flight_and_ids_count_up() {
-        let mut stream = CommandStream::new(StreamConfig::default());
+        let mut stream = CommandStream::new(StreamConfig {
+            max_in_flight: 2,
+            ..StreamConfig::default()
+        });
         stream.submit_gcode(Slot::Ordered, "P2203");
         stream.submit_gcode(Slot::Ordered, "P2204");
         stream.submit_gcode(Slot::Ordered, "P2205");
@@ -623,6 +626,27 @@ mod tests {
             stream.check_timeouts(0.01).as_slice(),
             [StreamEvent::TimedOut { id: 1, .. }]
         ));
+    }
+
+    #[test]
+    fn a_move_waits_while_the_motion_in_flight_would_exceed_the_stop_latency_bound() {
+        let mut stream = CommandStream::new(StreamConfig::default());
+        let step = |x: f64| ArmCommand::MoveTo {
+            target_mm: nalgebra::Vector3::new(x, 0.0, 150.0),
+            feedrate_mm_per_min: 1000.0,
+        };
+        stream.submit_move(&step(201.0), 2.0, 0.2).unwrap();
+        assert!(stream.next_line(0.0).is_some());
+        // 0.2 s in flight and 0.1 s more would exceed 0.25 s: it waits, though a slot is free.
+        stream.submit_move(&step(202.0), 2.0, 0.1).unwrap();
+        assert!(!stream.can_send(0.0));
+        assert!(stream.next_line(0.0).is_none());
+        stream.on_line("$1 ok", 0.05);
+        assert!(stream.next_line(0.05).is_some());
+        // A wrist line moves no tool and goes beside it.
+        stream.submit_gcode(Slot::Wrist, "G2202 N3 V80");
+        assert!(stream.next_line(0.05).is_some());
+        assert!((stream.motion_in_flight_s() - 0.1).abs() < 1e-12);
     }
 
     #[test]
