@@ -76,7 +76,8 @@ impl ReachableSet for Kinematics {
     /// The firmware planner's look-ahead bound for the current end-effector mode
     /// ([`crate::arm::emulator::PlannerSettings::streamed_tool_speed_cap_mm_s`]).
     fn streamed_tool_speed_cap_mm_s(&self) -> f64 {
-        crate::arm::emulator::PlannerSettings::for_mode(self.effector).streamed_tool_speed_cap_mm_s()
+        crate::arm::emulator::PlannerSettings::for_mode(self.effector)
+            .streamed_tool_speed_cap_mm_s()
     }
 }
 

@@ -99,7 +99,8 @@ impl PlannerSettings {
     }
 
     pub fn streamed_tool_speed_cap_mm_s(&self) -> f64 {
-        2.0 * self.acceleration_deg_s2 * self.capacity.saturating_sub(1) as f64 / SEGMENTS_PER_SECOND
+        2.0 * self.acceleration_deg_s2 * self.capacity.saturating_sub(1) as f64
+            / SEGMENTS_PER_SECOND
     }
 }
 
