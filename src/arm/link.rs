@@ -67,6 +67,8 @@ pub trait Sink {
     }
     /// Starts [`Self::max_queue_wait_s`] afresh (after the start-up, whose waits for motion are not streaming).
     fn reset_max_queue_wait(&mut self) {}
+    /// Starts [`Self::max_tool_speed_mm_s`] afresh (after the start-up, whose homing is not streaming).
+    fn reset_max_tool_speed(&mut self) {}
     /// Whether a simulated device still has lines to read or run, or is moving (always `false` for a real one,
     /// whose state the host only learns from its answers).
     fn is_busy(&self) -> bool {
@@ -281,6 +283,11 @@ impl<D: LineDevice> Sink for EmulatorSink<D> {
 
     fn reset_max_queue_wait(&mut self) {
         self.device.reset_max_queue_wait();
+    }
+
+    fn reset_max_tool_speed(&mut self) {
+        self.max_tool_speed_mm_s = 0.0;
+        self.speed_anchor = None;
     }
 
     fn is_busy(&self) -> bool {

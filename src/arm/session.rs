@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use crate::arm::command::{ArmCommand, DeviceInfo, EncodeError};
+use crate::arm::command::{ArmCommand, DeviceInfo, EncodeError, ErrorCode};
 use crate::arm::emulator::PlannerSettings;
 use crate::arm::kinematics::{EndEffector, Kinematics};
 use crate::arm::link::{Sink, SinkError};
@@ -188,6 +188,8 @@ pub struct Session {
     gate: SafetyGate,
     /// Set by [`Self::stop`]: see [`Self::stop_latency_ms`].
     stop_latency_s: Option<f64>,
+    /// The twin's fastest tool speed while streaming, taken when the stop begins.
+    streaming_max_tool_speed_mm_s: Option<f64>,
     /// Set by the first fault (see [`is_fault`]): from then on nothing is sent until [`Self::stop`], since the
     /// arm's state is unknown and a line after a missing answer could be one more move into trouble.
     faulted: bool,
@@ -222,6 +224,7 @@ impl Session {
             events: Vec::new(),
             info: ArmIdentity::default(),
             stop_latency_s: None,
+            streaming_max_tool_speed_mm_s: None,
             faulted: false,
         }
     }
@@ -286,8 +289,15 @@ impl Session {
             .or_else(|| self.mirrors.iter().find_map(|m| m.tool_in_robot_mm()))
     }
 
-    /// The fastest the twin's tool site moved during the session, mm/s (primary or first mirror that knows).
+    /// The fastest the twin's tool site moved while streaming, mm/s (primary or first mirror that knows): from
+    /// the end of the start-up to the quick stop, so the homing moves (at `home_feed_mm_min` and
+    /// `return_feed_mm_min`, not the stream's speed) do not count.
     pub fn twin_max_tool_speed_mm_s(&self) -> Option<f64> {
+        self.streaming_max_tool_speed_mm_s
+            .or_else(|| self.twin_tool_speed_so_far_mm_s())
+    }
+
+    fn twin_tool_speed_so_far_mm_s(&self) -> Option<f64> {
         self.primary
             .max_tool_speed_mm_s()
             .or_else(|| self.mirrors.iter().find_map(|m| m.max_tool_speed_mm_s()))
@@ -627,8 +637,10 @@ impl Session {
         }
         // Waits for the homing move are not streaming: the stop latency is measured from here on.
         self.primary.reset_max_queue_wait();
+        self.primary.reset_max_tool_speed();
         for mirror in self.mirrors.iter_mut() {
             mirror.reset_max_queue_wait();
+            mirror.reset_max_tool_speed();
         }
         self.info = ArmIdentity {
             firmware,
@@ -668,6 +680,9 @@ impl Session {
     pub fn stop(&mut self) -> StopReport {
         // The stop is what a fault leaves to send: the quick stop and the slow way home.
         self.faulted = false;
+        if self.streaming_max_tool_speed_mm_s.is_none() {
+            self.streaming_max_tool_speed_mm_s = self.twin_tool_speed_so_far_mm_s();
+        }
         let mut report = StopReport {
             dropped_queued: self.stream.clear_queue(),
             ..StopReport::default()
@@ -756,6 +771,9 @@ pub fn is_fault(event: &StreamEvent) -> bool {
 pub fn describe_event(event: &StreamEvent) -> String {
     match event {
         StreamEvent::Acked { payload, .. } => format!("ok {payload}"),
+        StreamEvent::Rejected { code, .. } if *code == ErrorCode::Routine => {
+            "E26 (path through the dead zone)".to_string()
+        }
         StreamEvent::Rejected { .. } => "E22 (out of range)".to_string(),
         StreamEvent::Busy { .. } => "E23 (firmware queue full)".to_string(),
         StreamEvent::Failed { code, payload, .. } => format!("E{code} {payload}"),
