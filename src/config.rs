@@ -464,6 +464,14 @@ const KEY_DOCS: &[(&str, &str)] = &[
         "After an E23 (firmware queue full) nothing is sent for this long, s.",
     ),
     (
+        "session.stream.move_reply_timeout_s",
+        "A move or wrist target unanswered this long beyond its own motion is given up, s (the firmware answers it once it is planned).",
+    ),
+    (
+        "session.stream.max_stop_latency_s",
+        "The stated quick-stop latency bound, s: no move is sent while the motion in flight would exceed it.",
+    ),
+    (
         "session.safety",
         "The safety gate every line passes before any device: finite, reachable, bounded step, wrist 0-180.",
     ),

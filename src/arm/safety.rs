@@ -7,7 +7,11 @@
 //!   past the check;
 //! - **finite**: every number of a move parses and is finite, and a move names all of X, Y, Z and F;
 //! - **reachable**: the target passes the firmware's own kinematics (joint limits and dead zone, for the current
-//!   end-effector mode, which the gate follows through `M2400`);
+//!   end-effector mode, which the gate follows through `M2400`), and the straight path from the last target passes
+//!   the firmware's path test (`routine_valid`, else E26); a target with x < 0 (which the firmware would move to
+//!   x = 0.01 and drive the arm far from it) is refused by the strict kinematics;
+//! - **tool speed**: the feedrate, which the firmware reads as joint-space degrees per minute, moves the tool no
+//!   faster than `max_speed_mm_s` along the step (the Jacobian of the firmware kinematics);
 //! - **bounded step**: a move is either slow (feedrate ≤ `slow_feed_mm_min`, the homing moves) or short (no
 //!   longer than `step_slack_mm` plus `max_speed_mm_s` × the time since the previous move), and never faster than
 //!   `max_feed_mm_min`;
@@ -96,6 +100,15 @@ pub enum SafetyViolation {
         feed_mm_min: f64,
         max_feed_mm_min: f64,
     },
+    #[error(
+        "`{line}`: at this feedrate the tool would move at {tool_speed_mm_s:.1} mm/s along the step, faster than \
+         {max_speed_mm_s} mm/s"
+    )]
+    ToolTooFast {
+        line: String,
+        tool_speed_mm_s: f64,
+        max_speed_mm_s: f64,
+    },
     #[error("`{line}`: wrist angle {angle} is not an integer in 0..=180")]
     WristOutOfRange { line: String, angle: String },
     #[error("`{line}`: {reason}")]
@@ -166,6 +179,11 @@ impl SafetyGate {
         self.stats
     }
 
+    /// The end-effector mode the gate checks for (it follows `M2400`).
+    pub fn effector(&self) -> EndEffector {
+        self.kinematics.effector
+    }
+
     /// The last move target the gate passed, robot frame, mm.
     pub fn last_target_mm(&self) -> Option<Vector3<f64>> {
         self.last_move.map(|(_, target)| target)
@@ -179,6 +197,47 @@ impl SafetyGate {
             Err(_) => self.stats.refused += 1,
         }
         outcome
+    }
+
+    /// The line with its F lowered, where needed, so that the tool moves at most `tool_speed_mm_s` along the
+    /// step it really makes (from the last target that passed): a stream that replaced waiting targets sends a
+    /// longer step than the one its F was chosen for. Lines that are not absolute moves come back unchanged.
+    pub fn bound_tool_speed(&self, line: &str, tool_speed_mm_s: f64) -> String {
+        let body = strip_id(line);
+        let mut words = body.split_whitespace();
+        let (Some("G0" | "G1"), Some((_, last))) = (words.next(), self.last_move) else {
+            return line.to_string();
+        };
+        let params = &body[2..];
+        let (Some(x), Some(y), Some(z), Some(feed)) = (
+            strict_field(params, 'X'),
+            strict_field(params, 'Y'),
+            strict_field(params, 'Z'),
+            strict_field(params, 'F'),
+        ) else {
+            return line.to_string();
+        };
+        let target = Vector3::new(x, y, z);
+        let bounded = self
+            .kinematics
+            .feedrate_for_tool_speed(&last, &target, tool_speed_mm_s);
+        if !(bounded.is_finite() && bounded > 0.0 && bounded < feed) {
+            return line.to_string();
+        }
+        let Some(feed_text) = crate::arm::command::number(bounded) else {
+            return line.to_string();
+        };
+        let feed_word = format!("F{feed_text}");
+        line.split_whitespace()
+            .map(|w| {
+                if w.starts_with('F') {
+                    feed_word.as_str()
+                } else {
+                    w
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
     }
 
     /// Checks a typed command (the stream encodes it the same way before sending).
@@ -308,6 +367,27 @@ impl SafetyGate {
                 reason: reason.to_string(),
             });
         }
+        if let Some((_, last)) = self.last_move {
+            if !self.kinematics.path_clears_dead_zone(&last, &target) {
+                return Err(SafetyViolation::Unreachable {
+                    line: line.to_string(),
+                    x: target.x,
+                    y: target.y,
+                    z: target.z,
+                    reason: "the straight path from the last target crosses the dead zone"
+                        .to_string(),
+                });
+            }
+            // F is the firmware's joint-space speed; what it means for the tool depends on where the arm is.
+            let tool_speed_mm_s = self.kinematics.tool_speed_at_feedrate(&last, &target, feed);
+            if tool_speed_mm_s > self.limits.max_speed_mm_s {
+                return Err(SafetyViolation::ToolTooFast {
+                    line: line.to_string(),
+                    tool_speed_mm_s,
+                    max_speed_mm_s: self.limits.max_speed_mm_s,
+                });
+            }
+        }
         if let Some((last_t, last)) = self.last_move {
             let dt_s = if t_s.is_finite() {
                 (t_s - last_t).max(0.0)
@@ -379,9 +459,15 @@ mod tests {
                 .as_str(),
             "#5 G0 X200 Y0 Z150 F2000"
         );
-        // One tick at 30 Hz, 6 mm at 10800 mm/min: a normal streamed step.
-        assert!(gate.check(1.0 / 30.0, "#6 G0 X206 Y0 Z150 F10800").is_ok());
-        assert_eq!(gate.stats().passed, 7);
+        // One tick at 30 Hz, 6 mm at F3000: a normal streamed step (the tool at about 3.5 mm per joint degree).
+        assert!(gate.check(1.0 / 30.0, "#6 G0 X206 Y0 Z150 F3000").is_ok());
+        // The same F read as joint degrees per minute is far too fast for the tool.
+        assert!(matches!(
+            gate.check(2.0 / 30.0, "#7 G0 X212 Y0 Z150 F10800"),
+            Err(SafetyViolation::ToolTooFast { .. })
+        ));
+        gate.check(3.0 / 30.0, "#8 M2000").unwrap();
+        assert_eq!(gate.stats().passed, 8);
     }
 
     #[test]
@@ -409,7 +495,7 @@ mod tests {
     fn a_long_fast_step_is_refused_but_a_slow_one_passes() {
         let mut gate = gate();
         gate.check(0.0, "G0 X200 Y0 Z150 F2000").unwrap();
-        let jump = gate.check(0.01, "G0 X250 Y-100 Z80 F12000");
+        let jump = gate.check(0.01, "G0 X250 Y-100 Z80 F3000");
         assert!(
             matches!(jump, Err(SafetyViolation::StepTooLong { .. })),
             "{jump:?}"
@@ -418,7 +504,7 @@ mod tests {
         assert_eq!(gate.last_target_mm(), Some(Vector3::new(200.0, 0.0, 150.0)));
         assert!(gate.check(0.02, "G0 X250 Y-100 Z80 F1000").is_ok());
         // After enough time a fast move may cover the distance.
-        assert!(gate.check(2.0, "G0 X200 Y0 Z150 F12000").is_ok());
+        assert!(gate.check(2.0, "G0 X200 Y0 Z150 F3000").is_ok());
     }
 
     #[test]

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use crate::arm::command::{ArmCommand, DeviceInfo, EncodeError};
+use crate::arm::command::{ArmCommand, DeviceInfo, EncodeError, ErrorCode};
+use crate::arm::emulator::PlannerSettings;
 use crate::arm::kinematics::{EndEffector, Kinematics};
 use crate::arm::link::{Sink, SinkError};
 use crate::arm::safety::{SafetyGate, SafetyLimits, SafetyStats, SafetyViolation};
@@ -185,6 +186,13 @@ pub struct Session {
     events: Vec<(f64, StreamEvent)>,
     info: ArmIdentity,
     gate: SafetyGate,
+    /// Set by [`Self::stop`]: see [`Self::stop_latency_ms`].
+    stop_latency_s: Option<f64>,
+    /// The twin's fastest tool speed while streaming, taken when the stop begins.
+    streaming_max_tool_speed_mm_s: Option<f64>,
+    /// Set by the first fault (see [`is_fault`]): from then on nothing is sent until [`Self::stop`], since the
+    /// arm's state is unknown and a line after a missing answer could be one more move into trouble.
+    faulted: bool,
 }
 
 impl Session {
@@ -215,6 +223,9 @@ impl Session {
             clock,
             events: Vec::new(),
             info: ArmIdentity::default(),
+            stop_latency_s: None,
+            streaming_max_tool_speed_mm_s: None,
+            faulted: false,
         }
     }
 
@@ -278,6 +289,40 @@ impl Session {
             .or_else(|| self.mirrors.iter().find_map(|m| m.tool_in_robot_mm()))
     }
 
+    /// The fastest the twin's tool site moved while streaming, mm/s (primary or first mirror that knows): from
+    /// the end of the start-up to the quick stop, so the homing moves (at `home_feed_mm_min` and
+    /// `return_feed_mm_min`, not the stream's speed) do not count.
+    pub fn twin_max_tool_speed_mm_s(&self) -> Option<f64> {
+        self.streaming_max_tool_speed_mm_s
+            .or_else(|| self.twin_tool_speed_so_far_mm_s())
+    }
+
+    fn twin_tool_speed_so_far_mm_s(&self) -> Option<f64> {
+        self.primary
+            .max_tool_speed_mm_s()
+            .or_else(|| self.mirrors.iter().find_map(|m| m.max_tool_speed_mm_s()))
+    }
+
+    /// The stated bound on [`Self::stop_latency_ms`], ms ([`StreamConfig::stop_latency_bound_s`], which the flow
+    /// control keeps the queued motion under).
+    pub fn stop_latency_bound_ms(&self) -> f64 {
+        self.config.stream.stop_latency_bound_s() * 1000.0
+    }
+
+    /// How long a quick stop takes to reach the arm's motion, ms, measured in the twin: the longest any line
+    /// waited in the firmware's queue while streaming (an `M2000` sent then would have waited as long, since the
+    /// firmware queues it like any line), or the stop's own `M2000` if that waited longer. Known after
+    /// [`Self::stop`]; for a real arm without a twin mirror, the wall time to the `M2000`'s answer.
+    pub fn stop_latency_ms(&self) -> Option<f64> {
+        self.stop_latency_s.map(|s| s * 1000.0)
+    }
+
+    fn twin_queue_wait_s(&self) -> Option<f64> {
+        self.primary
+            .max_queue_wait_s()
+            .or_else(|| self.mirrors.iter().find_map(|m| m.max_queue_wait_s()))
+    }
+
     /// The twin's trajectory.
     pub fn twin_trajectory(&self) -> &[crate::arm::link::ToolSample] {
         let own = self.primary.trajectory();
@@ -291,7 +336,29 @@ impl Session {
             .unwrap_or(&[])
     }
 
+    /// Queues a command for the stream. A move's answer may take its own motion as well (a long one, like the
+    /// way home, is answered only once most of it has run): its timeout is `move_reply_timeout_s` plus twice its
+    /// firmware time from rest from the last target sent (the look-ahead can stretch it), and that time counts
+    /// towards the stop-latency bound ([`StreamConfig::max_stop_latency_s`]).
     pub fn submit(&mut self, command: &ArmCommand) -> Result<(), SessionError> {
+        if let ArmCommand::MoveTo {
+            target_mm,
+            feedrate_mm_per_min,
+        } = command
+            && let Some(from) = self.gate.last_target_mm()
+        {
+            let effector = self.gate.effector();
+            let motion_s = Kinematics::new(effector)
+                .joint_distance_deg(&from, target_mm)
+                .map_or(0.0, |deg| {
+                    PlannerSettings::for_mode(effector)
+                        .move_time_from_rest_s(deg, feedrate_mm_per_min / 60.0)
+                });
+            let stream = &self.config.stream;
+            let timeout_s =
+                stream.reply_timeout_s.max(stream.move_reply_timeout_s) + 2.0 * motion_s;
+            return Ok(self.stream.submit_move(command, timeout_s, motion_s)?);
+        }
         Ok(self.stream.submit(command)?)
     }
 
@@ -302,6 +369,18 @@ impl Session {
         let mut new_events = Vec::new();
         loop {
             let now = self.clock.now_s();
+            // A line whose answer is overdue is a fault before anything more is sent: otherwise the next tick's
+            // lines would go out in the same call that finds the timeout.
+            for event in self.stream.check_timeouts(now) {
+                self.record(now, &event);
+                new_events.push(event);
+            }
+            if new_events.iter().any(is_fault) {
+                self.faulted = true;
+            }
+            if self.faulted {
+                return Ok(new_events);
+            }
             // An in-process device answers at once: one line at a time, so that after a fault nothing more has
             // gone out. A real one gets up to the in-flight limit (its answers take milliseconds).
             let burst = if self.primary.is_simulated() {
@@ -334,8 +413,9 @@ impl Session {
                 self.record(now, &event);
                 new_events.push(event);
             }
-            // After a fault nothing more goes out in this call: the caller decides (the run stops the arm).
+            // After a fault nothing more goes out until the caller's safe stop ([`Self::stop`]).
             if new_events.iter().any(is_fault) {
+                self.faulted = true;
                 return Ok(new_events);
             }
             // During an E23 back-off the stream holds its lines; looping on them would never end on a
@@ -353,7 +433,12 @@ impl Session {
 
     fn send_everywhere(&mut self, now: f64, outgoing: &Outgoing) -> Result<(), SessionError> {
         let comment = format!("{:?}", outgoing.slot).to_lowercase();
-        let line = match self.gate.check(now, &outgoing.line) {
+        // The gate's speed limit is the stream's with a quarter more (`SafetyLimits::cover_stream`): a move whose
+        // step grew while it waited gets the F that keeps the tool at the stream's speed.
+        let bounded = self
+            .gate
+            .bound_tool_speed(&outgoing.line, self.config.safety.max_speed_mm_s / 1.25);
+        let line = match self.gate.check(now, &bounded) {
             Ok(line) => line,
             Err(violation) => {
                 // The line never leaves: it must not wait for an answer either.
@@ -533,6 +618,30 @@ impl Session {
                 z,
             });
         }
+        // On a simulated clock, the twin mirroring a port got the start-up while the clock stood still (the
+        // port answers in its own time): let it finish (the firmware's M17 alone waits 1 s) before streaming,
+        // so that it starts from rest like the device it mirrors.
+        if self.clock.is_simulated() {
+            let waiting_from_s = self.clock.now_s();
+            while self.primary.is_busy() || self.mirrors.iter().any(|m| m.is_busy()) {
+                let now = self.clock.now_s();
+                if now - waiting_from_s > self.config.motion_timeout_s {
+                    return Err(SessionError::StillMoving {
+                        device: self.device(),
+                        timeout_s: self.config.motion_timeout_s,
+                    });
+                }
+                self.clock.wait_until(now + SIM_WAIT_STEP_S);
+                self.pump(Duration::ZERO)?;
+            }
+        }
+        // Waits for the homing move are not streaming: the stop latency is measured from here on.
+        self.primary.reset_max_queue_wait();
+        self.primary.reset_max_tool_speed();
+        for mirror in self.mirrors.iter_mut() {
+            mirror.reset_max_queue_wait();
+            mirror.reset_max_tool_speed();
+        }
         self.info = ArmIdentity {
             firmware,
             api_version,
@@ -542,11 +651,16 @@ impl Session {
         Ok(self.info.clone())
     }
 
+    /// Whether a fault stopped the sending (until [`Self::stop`]).
+    pub fn is_faulted(&self) -> bool {
+        self.faulted
+    }
+
     /// Lets the commands in flight be answered (at most the reply timeout).
     pub fn drain(&mut self) -> Result<(), SessionError> {
         let started = self.clock.now_s();
         let started_wall = Instant::now();
-        while !self.stream.is_idle() {
+        while !self.stream.is_idle() && !self.faulted {
             self.pump(Duration::from_millis(20))?;
             let now = self.clock.now_s();
             if self.waited_s(started, started_wall) > self.config.stream.reply_timeout_s {
@@ -564,13 +678,27 @@ impl Session {
 
     /// The safe stop: drop queued targets, quick stop, home slowly. Never fails; problems are reported.
     pub fn stop(&mut self) -> StopReport {
+        // The stop is what a fault leaves to send: the quick stop and the slow way home.
+        self.faulted = false;
+        if self.streaming_max_tool_speed_mm_s.is_none() {
+            self.streaming_max_tool_speed_mm_s = self.twin_tool_speed_so_far_mm_s();
+        }
         let mut report = StopReport {
             dropped_queued: self.stream.clear_queue(),
             ..StopReport::default()
         };
         let timeout = self.config.stream.reply_timeout_s;
+        let streaming_wait_s = self.twin_queue_wait_s();
+        let stop_from_s = self.clock.now_s();
+        let stop_from_wall = Instant::now();
         match self.request(&ArmCommand::QuickStop, timeout) {
-            Ok(StreamEvent::Acked { .. }) => report.quick_stop_sent = true,
+            Ok(StreamEvent::Acked { .. }) => {
+                report.quick_stop_sent = true;
+                self.stop_latency_s = Some(match (streaming_wait_s, self.twin_queue_wait_s()) {
+                    (Some(streaming), Some(with_stop)) => streaming.max(with_stop),
+                    _ => self.waited_s(stop_from_s, stop_from_wall),
+                });
+            }
             Ok(other) => report
                 .problems
                 .push(format!("M2000 (quick stop): {}", describe_event(&other))),
@@ -643,6 +771,9 @@ pub fn is_fault(event: &StreamEvent) -> bool {
 pub fn describe_event(event: &StreamEvent) -> String {
     match event {
         StreamEvent::Acked { payload, .. } => format!("ok {payload}"),
+        StreamEvent::Rejected { code, .. } if *code == ErrorCode::Routine => {
+            "E26 (path through the dead zone)".to_string()
+        }
         StreamEvent::Rejected { .. } => "E22 (out of range)".to_string(),
         StreamEvent::Busy { .. } => "E23 (firmware queue full)".to_string(),
         StreamEvent::Failed { code, payload, .. } => format!("E{code} {payload}"),

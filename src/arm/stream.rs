@@ -23,15 +23,35 @@ pub struct StreamConfig {
     pub reply_timeout_s: f64,
     /// After an E23 (firmware queue full) nothing is sent for this long, s. Default 0.2.
     pub busy_backoff_s: f64,
+    /// A move unanswered for this long beyond its own motion time is given up, s. Default 2: the firmware answers
+    /// a move once its last segment is in the planner, which a streamed move (the host keeps them about a tick
+    /// long, see `Session::submit`) reaches within the few lines ahead of it.
+    pub move_reply_timeout_s: f64,
+    /// The stated bound on the quick-stop latency, s. Default 0.25. `M2000` runs only after the lines ahead of it
+    /// in the firmware's queue are planned, so a move is not sent while the predicted motion of the moves in
+    /// flight and its own would exceed this (one move always may go); see [`Self::stop_latency_bound_s`].
+    pub max_stop_latency_s: f64,
 }
 
 impl Default for StreamConfig {
     fn default() -> Self {
         StreamConfig {
-            max_in_flight: 2,
+            max_in_flight: 3,
             reply_timeout_s: 2.0,
             busy_backoff_s: 0.2,
+            move_reply_timeout_s: 2.0,
+            max_stop_latency_s: 0.25,
         }
+    }
+}
+
+impl StreamConfig {
+    /// The longest a quick stop waits before it stops the arm, s: the firmware queues `M2000` like any line and
+    /// reads it only after the lines ahead of it are planned, which the motion of the moves in flight bounds;
+    /// the stream keeps that predicted motion within `max_stop_latency_s` (a single longer move excepted, like
+    /// the way home, which is never streamed behind others).
+    pub fn stop_latency_bound_s(&self) -> f64 {
+        self.max_stop_latency_s
     }
 }
 
@@ -72,8 +92,13 @@ pub enum StreamEvent {
         payload: String,
         latency_s: f64,
     },
-    /// `$n E22` or `$n ok E22`: the firmware refused an unreachable target.
-    Rejected { id: u32, command: String },
+    /// `$n E22` or `$n ok E22`: the firmware refused an unreachable target; `$n ok E26`: it refused the straight
+    /// path to it (through the dead zone). Either way the arm did not move and the stream goes on.
+    Rejected {
+        id: u32,
+        command: String,
+        code: ErrorCode,
+    },
     /// `$n E23`: the firmware queue was full; the command goes back into the queue unless a newer target
     /// replaced it, and sending pauses for the back-off.
     Busy { id: u32, command: String },
@@ -105,6 +130,8 @@ pub struct StreamStats {
     pub sent: u64,
     pub acked: u64,
     pub rejected_e22: u64,
+    /// Moves refused for their path through the dead zone (`ok E26`).
+    pub rejected_e26: u64,
     pub busy_e23: u64,
     pub failed: u64,
     pub unknown_command: u64,
@@ -118,6 +145,8 @@ struct Queued {
     body: String,
     /// Overrides the configured reply timeout (a long move is answered late).
     timeout_s: Option<f64>,
+    /// Predicted firmware motion of the line, s (0 for what does not move the tool).
+    motion_s: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -127,6 +156,7 @@ struct InFlight {
     body: String,
     sent_at_s: f64,
     timeout_s: f64,
+    motion_s: f64,
 }
 
 /// One line to write to the link.
@@ -138,6 +168,8 @@ pub struct Outgoing {
     pub body: String,
     /// How long an answer may take, s.
     pub timeout_s: f64,
+    /// Predicted firmware motion of the line, s.
+    pub motion_s: f64,
     /// The full line without the newline, e.g. `#7 G0 X200.00 Y0.00 Z150.00 F3000`.
     pub line: String,
 }
@@ -180,10 +212,22 @@ impl CommandStream {
         self.queue.is_empty() && self.in_flight.is_empty()
     }
 
-    /// Queues one command. A motion or wrist target replaces a waiting one of its kind.
+    /// Queues one command. A motion or wrist target replaces a waiting one of its kind. Both get
+    /// `move_reply_timeout_s`: the firmware answers a move only once its last segment is planned, and reads
+    /// nothing behind it meanwhile, which takes as long as the motion ahead.
     pub fn submit(&mut self, command: &ArmCommand) -> Result<(), EncodeError> {
         let body = command.to_gcode()?;
-        self.submit_gcode(slot_of(command), body);
+        let slot = slot_of(command);
+        self.submit_gcode(slot, body);
+        if slot != Slot::Ordered {
+            let timeout_s = self
+                .config
+                .reply_timeout_s
+                .max(self.config.move_reply_timeout_s);
+            if let Some(last) = self.queue.back_mut() {
+                last.timeout_s = Some(timeout_s);
+            }
+        }
         Ok(())
     }
 
@@ -200,6 +244,35 @@ impl CommandStream {
         Ok(())
     }
 
+    /// `submit_with_timeout` for a move whose firmware motion is predicted to take `motion_s` (see
+    /// [`StreamConfig::max_stop_latency_s`]).
+    pub fn submit_move(
+        &mut self,
+        command: &ArmCommand,
+        timeout_s: f64,
+        motion_s: f64,
+    ) -> Result<(), EncodeError> {
+        self.submit_with_timeout(command, timeout_s)?;
+        if let Some(last) = self.queue.back_mut() {
+            last.motion_s = motion_s.max(0.0);
+        }
+        Ok(())
+    }
+
+    /// The predicted motion of the lines in flight, s.
+    pub fn motion_in_flight_s(&self) -> f64 {
+        self.in_flight.iter().map(|f| f.motion_s).sum()
+    }
+
+    /// Whether the head of the queue may go now as far as the stop-latency bound goes.
+    fn within_stop_latency(&self) -> bool {
+        let Some(head) = self.queue.front() else {
+            return true;
+        };
+        self.in_flight.is_empty()
+            || self.motion_in_flight_s() + head.motion_s <= self.config.max_stop_latency_s
+    }
+
     /// Queues an already-encoded body (G-code without id), for replaying logs.
     pub fn submit_gcode(&mut self, slot: Slot, body: impl Into<String>) {
         self.stats.submitted += 1;
@@ -214,6 +287,7 @@ impl CommandStream {
             slot,
             body: body.into(),
             timeout_s: None,
+            motion_s: 0.0,
         });
     }
 
@@ -239,11 +313,15 @@ impl CommandStream {
         !self.queue.is_empty()
             && self.in_flight.len() < self.config.max_in_flight
             && now_s >= self.paused_until_s
+            && self.within_stop_latency()
     }
 
     /// The next line to send now, if the flow control allows one.
     pub fn next_line(&mut self, now_s: f64) -> Option<Outgoing> {
-        if self.in_flight.len() >= self.config.max_in_flight || now_s < self.paused_until_s {
+        if self.in_flight.len() >= self.config.max_in_flight
+            || now_s < self.paused_until_s
+            || !self.within_stop_latency()
+        {
             return None;
         }
         let queued = self.queue.pop_front()?;
@@ -256,6 +334,7 @@ impl CommandStream {
             body: queued.body.clone(),
             sent_at_s: now_s,
             timeout_s: queued.timeout_s.unwrap_or(self.config.reply_timeout_s),
+            motion_s: queued.motion_s,
         });
         self.stats.sent += 1;
         Some(Outgoing {
@@ -264,6 +343,7 @@ impl CommandStream {
             body: queued.body,
             line,
             timeout_s: queued.timeout_s.unwrap_or(self.config.reply_timeout_s),
+            motion_s: queued.motion_s,
         })
     }
 
@@ -278,6 +358,7 @@ impl CommandStream {
             body: sent.body.clone(),
             sent_at_s: now_s,
             timeout_s: sent.timeout_s,
+            motion_s: sent.motion_s,
         });
     }
 
@@ -338,8 +419,14 @@ impl CommandStream {
         }
     }
 
+    /// Takes the line answered by `id`. The firmware answers its queue in order, so a line sent before it and
+    /// still waiting will never be answered (the UART dropped it): it is made overdue, and the next
+    /// [`Self::check_timeouts`] reports it.
     fn take_in_flight(&mut self, id: u32) -> Option<InFlight> {
         let index = self.in_flight.iter().position(|f| f.id == id)?;
+        for earlier in self.in_flight.iter_mut().take(index) {
+            earlier.timeout_s = f64::NEG_INFINITY;
+        }
         self.in_flight.remove(index)
     }
 
@@ -359,11 +446,16 @@ impl CommandStream {
         now_s: f64,
     ) -> StreamEvent {
         match code {
-            ErrorCode::Unreachable => {
-                self.stats.rejected_e22 += 1;
+            ErrorCode::Unreachable | ErrorCode::Routine => {
+                if code == ErrorCode::Unreachable {
+                    self.stats.rejected_e22 += 1;
+                } else {
+                    self.stats.rejected_e26 += 1;
+                }
                 StreamEvent::Rejected {
                     id,
                     command: flight.body,
+                    code,
                 }
             }
             ErrorCode::BufferFull => {
@@ -378,6 +470,7 @@ impl CommandStream {
                         slot: flight.slot,
                         body: flight.body.clone(),
                         timeout_s: Some(flight.timeout_s),
+                        motion_s: flight.motion_s,
                     });
                 }
                 StreamEvent::Busy {
@@ -423,7 +516,10 @@ mod tests {
 
     #[test]
     fn at_most_n_in_flight_and_ids_count_up() {
-        let mut stream = CommandStream::new(StreamConfig::default());
+        let mut stream = CommandStream::new(StreamConfig {
+            max_in_flight: 2,
+            ..StreamConfig::default()
+        });
         stream.submit_gcode(Slot::Ordered, "P2203");
         stream.submit_gcode(Slot::Ordered, "P2204");
         stream.submit_gcode(Slot::Ordered, "P2205");
@@ -513,6 +609,44 @@ mod tests {
             stream.on_line("$2 ok late", 3.0),
             StreamEvent::Stray { .. }
         ));
+    }
+
+    #[test]
+    fn an_answer_that_overtakes_an_earlier_line_makes_that_line_a_timeout() {
+        let mut stream = CommandStream::new(StreamConfig::default());
+        stream.submit_gcode(Slot::Ordered, "P2203");
+        stream.submit_gcode(Slot::Ordered, "P2204");
+        stream.next_line(0.0).unwrap();
+        stream.next_line(0.0).unwrap();
+        assert!(matches!(
+            stream.on_line("$2 ok V3.2", 0.01),
+            StreamEvent::Acked { id: 2, .. }
+        ));
+        assert!(matches!(
+            stream.check_timeouts(0.01).as_slice(),
+            [StreamEvent::TimedOut { id: 1, .. }]
+        ));
+    }
+
+    #[test]
+    fn a_move_waits_while_the_motion_in_flight_would_exceed_the_stop_latency_bound() {
+        let mut stream = CommandStream::new(StreamConfig::default());
+        let step = |x: f64| ArmCommand::MoveTo {
+            target_mm: nalgebra::Vector3::new(x, 0.0, 150.0),
+            feedrate_mm_per_min: 1000.0,
+        };
+        stream.submit_move(&step(201.0), 2.0, 0.2).unwrap();
+        assert!(stream.next_line(0.0).is_some());
+        // 0.2 s in flight and 0.1 s more would exceed 0.25 s: it waits, though a slot is free.
+        stream.submit_move(&step(202.0), 2.0, 0.1).unwrap();
+        assert!(!stream.can_send(0.0));
+        assert!(stream.next_line(0.0).is_none());
+        stream.on_line("$1 ok", 0.05);
+        assert!(stream.next_line(0.05).is_some());
+        // A wrist line moves no tool and goes beside it.
+        stream.submit_gcode(Slot::Wrist, "G2202 N3 V80");
+        assert!(stream.next_line(0.05).is_some());
+        assert!((stream.motion_in_flight_s() - 0.1).abs() < 1e-12);
     }
 
     #[test]

@@ -144,8 +144,10 @@ impl RunConfig {
         }
         speeds_mm_s.sort_by(f64::total_cmp);
         let needed_mm_s = percentile(&speeds_mm_s, 0.99);
-        if needed_mm_s.is_finite() && needed_mm_s > self.retarget.max_speed_mm_s {
-            (self.retarget.max_speed_mm_s / needed_mm_s).max(SLOWEST_PLAYBACK)
+        // The speed the commands really keep: the firmware's planner may allow less than `max_speed_mm_s`.
+        let limit_mm_s = dry_run.step_speed_mm_s();
+        if needed_mm_s.is_finite() && needed_mm_s > limit_mm_s {
+            (limit_mm_s / needed_mm_s).max(SLOWEST_PLAYBACK)
         } else {
             1.0
         }
@@ -274,6 +276,10 @@ pub fn run_source(
         .take(20)
         .collect();
     summary.rejected_e22 = stats.rejected_e22;
+    summary.rejected_e26 = stats.rejected_e26;
+    summary.max_tool_speed_mm_s = session.twin_max_tool_speed_mm_s();
+    summary.stop_latency_ms = session.stop_latency_ms();
+    summary.stop_latency_bound_ms = session.stop_latency_bound_ms();
     summary.lines_sent = stats.sent;
     summary.superseded = stats.superseded;
     summary.timed_out = stats.timed_out;

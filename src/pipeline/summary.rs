@@ -103,6 +103,14 @@ pub struct RunSummary {
     pub stall_stopped: bool,
     pub lost_person_homes: u64,
     pub source_failure: Option<String>,
+    /// Moves the device refused for their path through the dead zone (E26).
+    pub rejected_e26: u64,
+    /// Fastest tool speed on the twin's tool site, mm/s (`Session::twin_max_tool_speed_mm_s`).
+    pub max_tool_speed_mm_s: Option<f64>,
+    /// Quick-stop latency measured in the twin, ms (`Session::stop_latency_ms`).
+    pub stop_latency_ms: Option<f64>,
+    /// The bound the flow control keeps it under, ms (`session.stream.max_stop_latency_s`).
+    pub stop_latency_bound_ms: f64,
 }
 
 /// Which clock a run went on.
