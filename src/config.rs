@@ -353,6 +353,10 @@ const KEY_DOCS: &[(&str, &str)] = &[
         "Time constant of the running centre the motion is shrunk around, s.",
     ),
     (
+        "retarget.amplitude.adapt_share",
+        "Per axis, the tool motion a rising gain and the centre's drift may add, as a share of the person's own.",
+    ),
+    (
         "retarget.robot_reach_mm",
         "Affine mapping: L_r, the robot distance a fully stretched human arm maps to, mm.",
     ),

@@ -2,14 +2,23 @@
 //! motion draws a different shape late; shrinking the motion around where it is going on (its running centre)
 //! until the arm can keep up keeps the shape and the timing.
 //!
-//! Contract, per tick, in the performer's normalised reach (the unit ball): the centre c is an exponential average
-//! of the reach point r (time constant `centre_time_s`); the speed the tool would need at full size is
+//! Contract, per tick, in the performer's normalised reach (the unit ball): the output is c + g (r − c) for the
+//! reach point r, the centre c and the gain g, a convex combination of two points of the ball, so it stays in the
+//! ball and every coordinate stays monotone in its own input. The speed the tool would need at full size is
 //! |semi_axes ∘ (r − r two ticks ago)| / two ticks; its envelope rises with it at once and decays with
-//! `adapt_time_s`; the gain g follows `max_speed_mm_s` / envelope, within [floor, 1], falling within
+//! `adapt_time_s`; the gain aims at `max_speed_mm_s` / envelope, within [floor, 1], falling within
 //! [`ATTACK_TIME_S`] (a fast movement starts suddenly, and every tick the arm trails adds to the lag) and
-//! recovering with `adapt_time_s`; the output is c + g (r − c), a convex combination of two points of the ball, so
-//! it stays in the ball and every coordinate stays monotone in its own input. A gap in the poses restarts the
-//! speed estimate (a jump across it is not motion); the gain and the centre carry over.
+//! recovering with `adapt_time_s`; the centre follows r with `centre_time_s`.
+//!
+//! Why the changes are bounded: while r is away from c, a change of g or c moves the tool although the person
+//! does not move (Δoutput = g′ Δr + (1 − g′) Δc + Δg (r − c)). Left free, the gain's recovery and the centre's
+//! drift after a fast raise of the arm draw, over seconds, a slow rise the person never made, which is what
+//! distorts the traced shape. So along every axis the tool motion the centre's step and a rising gain add in
+//! one tick is at most `adapt_share` times the motion the person's own step makes there (g′ |Δr_i|): a held pose
+//! holds the tool (once a falling gain has settled), and the adaptation hides inside the person's movement. A
+//! falling gain is not bounded: it only happens while the person moves fast, and it pulls the tool towards the
+//! centre, which is what lets the arm keep up. A gap in the poses restarts the speed estimate (a jump across it
+//! is not motion); the gain and the centre carry over.
 
 use nalgebra::Vector3;
 
@@ -20,11 +29,13 @@ pub const ATTACK_TIME_S: f64 = 0.1;
 /// Ticks the speed is measured over (two: one tick's jitter does not count as speed).
 const SPEED_SPAN_TICKS: usize = 2;
 
+/// The streaming gain and centre of one run (see the module contract).
 #[derive(Debug, Clone)]
 pub struct AmplitudeGain {
     floor: f64,
     adapt_time_s: f64,
     centre_time_s: f64,
+    adapt_share: f64,
     centre: Option<Vector3<f64>>,
     /// The last reach points since the last gap, newest last (at most [`SPEED_SPAN_TICKS`] + 1).
     recent: Vec<Vector3<f64>>,
@@ -33,11 +44,13 @@ pub struct AmplitudeGain {
 }
 
 impl AmplitudeGain {
+    /// A gain at full size with no centre yet, from `[retarget.amplitude]`.
     pub fn new(config: &RetargetConfig) -> Self {
         AmplitudeGain {
             floor: config.amplitude.floor.clamp(0.0, 1.0),
             adapt_time_s: config.amplitude.adapt_time_s,
             centre_time_s: config.amplitude.centre_time_s,
+            adapt_share: config.amplitude.adapt_share.max(0.0),
             centre: None,
             recent: Vec::with_capacity(SPEED_SPAN_TICKS + 1),
             envelope_mm_s: 0.0,
@@ -75,11 +88,12 @@ impl AmplitudeGain {
                 1.0
             }
         };
-        let centre = match self.centre {
-            None => *reach,
-            Some(centre) => centre + (reach - centre) * follow(self.centre_time_s),
+        // The person's own step since the last tick, per axis (none right after a gap).
+        let step = match self.recent.last() {
+            Some(last) => reach - last,
+            None => Vector3::zeros(),
         };
-        self.centre = Some(centre);
+        let centre = self.centre.unwrap_or(*reach);
         if self.recent.len() > SPEED_SPAN_TICKS {
             self.recent.remove(0);
         }
@@ -103,13 +117,40 @@ impl AmplitudeGain {
             1.0
         };
         let wanted = wanted.clamp(self.floor, 1.0);
-        let time_s = if wanted < self.gain {
-            ATTACK_TIME_S
+        let mut gain = if wanted < self.gain {
+            self.gain + (wanted - self.gain) * follow(ATTACK_TIME_S)
         } else {
-            self.adapt_time_s
+            // A rising gain moves the tool by Δg |r_i − c_i| along axis i: at most the share of g |Δr_i|.
+            let rise = (wanted - self.gain) * follow(self.adapt_time_s);
+            let allowed = (0..3)
+                .filter(|&i| (reach[i] - centre[i]).abs() > f64::EPSILON)
+                .map(|i| {
+                    self.adapt_share * self.gain * step[i].abs() / (reach[i] - centre[i]).abs()
+                })
+                .fold(f64::INFINITY, f64::min);
+            self.gain + rise.min(allowed)
         };
-        self.gain = (self.gain + (wanted - self.gain) * follow(time_s)).clamp(self.floor, 1.0);
-        (centre + (reach - centre) * self.gain, self.gain)
+        if !gain.is_finite() {
+            gain = self.gain;
+        }
+        let gain = gain.clamp(self.floor, 1.0);
+        // The centre's step moves the tool by (1 − g′) |Δc_i|: at most the share of g′ |Δr_i| (free at full size,
+        // where the centre does not matter).
+        let mut moved = centre + (reach - centre) * follow(self.centre_time_s);
+        if gain < 1.0 {
+            for i in 0..3 {
+                let limit = self.adapt_share * gain * step[i].abs() / (1.0 - gain);
+                moved[i] = centre[i] + (moved[i] - centre[i]).clamp(-limit, limit);
+            }
+        }
+        let centre = if moved.iter().all(|c| c.is_finite()) {
+            moved
+        } else {
+            centre
+        };
+        self.centre = Some(centre);
+        self.gain = gain;
+        (centre + (reach - centre) * gain, gain)
     }
 }
 
@@ -154,6 +195,45 @@ mod tests {
             "shrunk motion still at {fast_peak:.0} mm/s"
         );
         assert!(slow_peak > 100.0);
+    }
+
+    #[test]
+    fn a_held_pose_after_a_fast_raise_holds_the_tool_and_moving_lets_the_gain_recover() {
+        let mut gain = gain_with_floor(0.5);
+        let axes = Vector3::new(100.0, 120.0, 80.0);
+        let tick_s = 1.0 / 30.0;
+        let at = |y: f64| Vector3::new(0.1, y, 0.0);
+        let mut outputs = Vec::new();
+        // Rest for 1 s, raise from y = −0.9 to 0.8 in 0.5 s (far faster than the arm), hold for 5 s.
+        for k in 0..195 {
+            let y = match k {
+                0..30 => -0.9,
+                30..45 => -0.9 + 1.7 * (k - 30) as f64 / 15.0,
+                _ => 0.8,
+            };
+            outputs.push(gain.apply(&at(y), &axes, 200.0, tick_s));
+        }
+        let (raised, g_raised) = outputs[45 + 15];
+        assert!(g_raised < 0.9, "the raise was not shrunk: {g_raised}");
+        // Nothing moves while the person does not: the tool stays where the raise put it.
+        for (out, g) in &outputs[60..] {
+            assert!((out - raised).norm() < 1e-12 && (g - g_raised).abs() < 1e-12);
+        }
+        // Slow motion (well under the speed limit) lets the gain come back, inside the person's own movement.
+        let mut last = (raised, g_raised);
+        for k in 0..900 {
+            let y = 0.8 - 0.6 * (1.0 - (k as f64 * 0.01).cos());
+            let next = gain.apply(&at(y), &axes, 200.0, tick_s);
+            // Per axis, the tool's step is the person's, shrunk (g′ Δr), plus at most the share (0.1) of g Δr for
+            // the rising gain and of g′ Δr for the centre.
+            let person = (y - 0.8 + 0.6 * (1.0 - ((k as f64 - 1.0) * 0.01).cos())).abs();
+            if k > 0 {
+                let bound = (1.1 * next.1 + 0.1 * last.1) * person;
+                assert!((next.0.y - last.0.y).abs() <= bound + 1e-12);
+            }
+            last = next;
+        }
+        assert!(last.1 > g_raised + 0.1, "{} after {g_raised}", last.1);
     }
 
     #[test]

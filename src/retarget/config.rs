@@ -23,13 +23,18 @@ pub enum HumanArm {
 /// SMPL indices of one arm's chain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ArmJoints {
+    /// The shoulder's SMPL index.
     pub shoulder: usize,
+    /// The elbow's SMPL index.
     pub elbow: usize,
+    /// The wrist's SMPL index.
     pub wrist: usize,
+    /// The hand's SMPL index (the wrist servo follows wrist → hand).
     pub hand: usize,
 }
 
 impl HumanArm {
+    /// The SMPL joints of this arm.
     pub fn joints(self) -> ArmJoints {
         match self {
             HumanArm::Right => ArmJoints {
@@ -67,6 +72,7 @@ pub enum RobotFromHuman {
 }
 
 impl RobotFromHuman {
+    /// The rotation robot_from_human of this mounting (robot = M · human).
     pub fn matrix(&self) -> Matrix3<f64> {
         match self {
             RobotFromHuman::Side => Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
@@ -96,6 +102,7 @@ impl Default for Calibration {
 }
 
 impl Calibration {
+    /// The `affine` mapping's offset, robot frame, mm.
     pub fn offset(&self) -> Vector3<f64> {
         Vector3::from(self.offset_in_robot_mm)
     }
@@ -116,6 +123,7 @@ pub enum WristMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WristConfig {
+    /// Whether the servo follows the hand or stays fixed. Default follow_hand.
     pub mode: WristMode,
     /// Servo angle when fixed and before the first hand direction is seen (90 = centred).
     pub fixed_deg: u8,
@@ -189,20 +197,26 @@ pub enum MappingMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AmplitudeConfig {
-    /// The smallest gain (1 = full size); 1 turns the gain off. Default 0.4.
+    /// The smallest gain (1 = full size); 1 turns the gain off. Default 0.5: the motion is never shrunk below half
+    /// its size; where even that is too fast, the arm trails.
     pub floor: f64,
-    /// Time constant of the gain's adaptation and of the speed estimate it follows, s. Default 1.5.
+    /// Time constant of the gain's recovery and of the speed estimate it follows, s. Default 3.
     pub adapt_time_s: f64,
-    /// Time constant of the running centre the motion is shrunk around, s. Default 3.
+    /// Time constant of the running centre the motion is shrunk around, s. Default 10.
     pub centre_time_s: f64,
+    /// Along every axis, the tool motion that a rising gain and the centre's drift may add in one tick, as a share
+    /// of the motion the performer's own step makes there. Default 0.1. Bounding it keeps a held pose still and
+    /// the traced shape undistorted; 0 freezes the recovery and the centre while the gain is below 1.
+    pub adapt_share: f64,
 }
 
 impl Default for AmplitudeConfig {
     fn default() -> Self {
         AmplitudeConfig {
-            floor: 0.4,
-            adapt_time_s: 1.5,
-            centre_time_s: 3.0,
+            floor: 0.5,
+            adapt_time_s: 3.0,
+            centre_time_s: 10.0,
+            adapt_share: 0.1,
         }
     }
 }
@@ -226,7 +240,9 @@ pub struct RetargetConfig {
     /// about 3 (240 mm sideways against 80 mm up), which stretches sideways motion threefold and asks the arm for
     /// that much more speed.
     pub max_axis_ratio: f64,
+    /// The `workspace` mapping's amplitude gain (`[retarget.amplitude]`).
     pub amplitude: AmplitudeConfig,
+    /// How the performer stands relative to the arm (`[retarget.calibration]`).
     pub calibration: Calibration,
     /// L_r: the robot distance that a fully stretched human arm maps to, mm. Default 300. The reference system used
     /// 400, which puts a stretched arm beyond the firmware's reach (about 360 mm at best) in most directions; on
@@ -237,6 +253,7 @@ pub struct RetargetConfig {
     pub fallback_scale_mm_per_m: f64,
     /// Arm lengths (upper arm + forearm) outside [min, max] are implausible and ignored, m. Defaults 0.1 and 1.5.
     pub min_arm_length_m: f64,
+    /// See `min_arm_length_m`.
     pub max_arm_length_m: f64,
     /// Time constant of the exponential smoothing of the arm length, s. Default 1.
     pub scale_time_constant_s: f64,
@@ -248,7 +265,9 @@ pub struct RetargetConfig {
     pub deadband_mm: f64,
     /// Where the arm starts (the session homes it there first), robot frame, mm. Default (200, 0, 150).
     pub home_in_robot_mm: [f64; 3],
+    /// The wrist servo (`[retarget.wrist]`).
     pub wrist: WristConfig,
+    /// Slowing and holding on uncertain poses (`[retarget.uncertainty]`).
     pub uncertainty: UncertaintyConfig,
 }
 
@@ -316,6 +335,7 @@ fn check_range(key: &'static str, value: f64, min: f64, max: f64) -> Result<(), 
 }
 
 impl RetargetConfig {
+    /// Every setting in its range (the error names the key).
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_range(
             "command_rate_hz",
@@ -365,6 +385,12 @@ impl RetargetConfig {
             self.amplitude.centre_time_s,
             0.05,
             600.0,
+        )?;
+        check_range(
+            "amplitude.adapt_share",
+            self.amplitude.adapt_share,
+            0.0,
+            1.0,
         )?;
         for (key, value) in [
             ("home_in_robot_mm", &self.home_in_robot_mm),

@@ -67,12 +67,16 @@ pub struct AxisCorrelation {
 /// Per robot axis.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct WristToolCorrelation {
+    /// Along the robot's x (forward).
     pub x: AxisCorrelation,
+    /// Along the robot's y (left).
     pub y: AxisCorrelation,
+    /// Along the robot's z (up).
     pub z: AxisCorrelation,
 }
 
 impl WristToolCorrelation {
+    /// The three axes with their names.
     pub fn axes(&self) -> [(&'static str, AxisCorrelation); 3] {
         [("x", self.x), ("y", self.y), ("z", self.z)]
     }
@@ -90,17 +94,24 @@ impl WristToolCorrelation {
 /// The mapping's numbers of one run (flattened into the run summary).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct MappingSummary {
+    /// Ticks with a pose whose mapped wrist had to be projected, over the ticks with a pose.
     pub clipped_fraction: f64,
+    /// Per axis, wrist against tool at the best lag up to [`MAX_LAG_S`].
     pub wrist_tool_correlation: WristToolCorrelation,
+    /// The mean amplitude gain over the ticks with a mapped wrist.
     pub amplitude_gain_mean: f64,
+    /// The share of the reachable set's cells that held the tool.
     pub visited_volume_fraction: f64,
+    /// The `workspace` ellipsoid's centre, robot frame, mm (absent for `affine`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub workspace_centre_mm: Option<[f64; 3]>,
+    /// The `workspace` ellipsoid's semi-axes, mm (absent for `affine`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub workspace_semi_axes_mm: Option<[f64; 3]>,
 }
 
 impl MappingTrace {
+    /// An empty trace for ticks `tick_s` apart.
     pub fn new(tick_s: f64) -> Self {
         MappingTrace {
             tick_s,
@@ -130,6 +141,7 @@ impl MappingTrace {
         });
     }
 
+    /// The numbers of the ticks recorded so far (see the module contract).
     pub fn summary<R: ReachableSet + ?Sized>(
         &self,
         reach: &R,

@@ -52,6 +52,7 @@ impl ReachableSet for Kinematics {
 pub const COORDINATE_RESOLUTION_MM: f64 = 0.01;
 const _: () = assert!(Kinematics::GCODE_COORDINATE_DECIMALS == 2);
 
+/// The point rounded to the G-code's coordinate resolution, as the encoder writes it.
 pub fn round_to_resolution(point_in_robot_mm: &Vector3<f64>) -> Vector3<f64> {
     point_in_robot_mm.map(|c| (c / COORDINATE_RESOLUTION_MM).round() * COORDINATE_RESOLUTION_MM)
 }

@@ -24,7 +24,9 @@ use crate::arm::kinematics::{EndEffector, Kinematics};
 /// An axis-aligned ellipsoid in the robot frame, mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Workspace {
+    /// The ellipsoid's centre, robot frame, mm: where the performer's shoulder (the reach's origin) maps.
     pub centre_in_robot_mm: Vector3<f64>,
+    /// Its semi-axes along the robot's x, y and z, mm: where a fully stretched arm along that axis maps.
     pub semi_axes_mm: Vector3<f64>,
 }
 
@@ -65,6 +67,7 @@ impl Workspace {
         (target_in_robot_mm - self.centre_in_robot_mm).component_div(&self.semi_axes_mm)
     }
 
+    /// The ellipsoid's volume, mm³.
     pub fn volume_mm3(&self) -> f64 {
         4.0 / 3.0 * std::f64::consts::PI * self.semi_axes_mm.product()
     }

@@ -101,8 +101,8 @@ fn row(input: &str, mode: &str, s: &RunSummary) -> String {
     )
 }
 
-/// The default mode's promises on one input; `correlation` false leaves the per-axis correlation out (see below).
-fn check_workspace(input: &str, s: &RunSummary, correlation: bool) {
+/// The default mode's promises on one input.
+fn check_workspace(input: &str, s: &RunSummary) {
     assert!(
         s.mapping.clipped_fraction <= 0.02,
         "{input}: clipped {}",
@@ -112,7 +112,7 @@ fn check_workspace(input: &str, s: &RunSummary, correlation: bool) {
     assert_eq!(s.reach_violations, 0, "{input}");
     for (name, axis) in s.mapping.wrist_tool_correlation.axes() {
         assert!(
-            !correlation || !axis.judged || axis.correlation >= 0.9,
+            !axis.judged || axis.correlation >= 0.9,
             "{input}: axis {name} correlation {axis:?}"
         );
     }
@@ -158,11 +158,8 @@ fn mapping_modes_side_by_side() {
         eprintln!("{line}");
     }
     for (input, mode, summary) in &checks {
-        // Not met yet on the wave clip: its arm is raised 80 cm in under half a second at the start, the gain
-        // shrinks that raise to keep up, and its slow recovery then draws a rise the person did not make (y
-        // correlation about 0.66); the row above shows it.
         if *mode == MappingMode::Workspace {
-            check_workspace(input, summary, *input == "demo");
+            check_workspace(input, summary);
         }
     }
 }
