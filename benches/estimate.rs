@@ -74,5 +74,10 @@ fn estimate(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, estimate);
+// criterion_group! defines an undocumented public function: inside a private module it is not exported.
+mod group {
+    use super::*;
+    criterion_group!(benches, estimate);
+}
+use group::benches;
 criterion_main!(benches);

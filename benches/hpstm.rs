@@ -64,5 +64,10 @@ fn bench(c: &mut Criterion) {
     offline.finish();
 }
 
-criterion_group!(benches, bench);
+// criterion_group! defines an undocumented public function: inside a private module it is not exported.
+mod group {
+    use super::*;
+    criterion_group!(benches, bench);
+}
+use group::benches;
 criterion_main!(benches);

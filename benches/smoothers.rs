@@ -34,5 +34,10 @@ fn smoothers(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, smoothers);
+// criterion_group! defines an undocumented public function: inside a private module it is not exported.
+mod group {
+    use super::*;
+    criterion_group!(benches, smoothers);
+}
+use group::benches;
 criterion_main!(benches);

@@ -33,11 +33,17 @@ pub struct Config {
     pub playback: crate::pipeline::Playback,
     /// Tracking tolerance during a run, mm.
     pub reach_tolerance_mm: f64,
+    /// `[retarget]`: how the right arm maps onto the robot's workspace, speeds and the covariance gates.
     pub retarget: RetargetConfig,
+    /// `[session]`: the arm session's reply timeouts, retries and safety gate.
     pub session: SessionConfig,
+    /// `[estimate]`: the pose estimator (backend, camera model, threads).
     pub estimate: EstimateConfig,
+    /// `[twin]`: the MuJoCo twin's model files and its replay check.
     pub twin: TwinConfig,
+    /// `[record]`: where command logs, recordings and reports go.
     pub record: RecordConfig,
+    /// `[demo]`: the built-in demo's motion, noise and smoother.
     pub demo: DemoConfig,
     /// Live safety: what the arm does when the source stalls or the person leaves.
     pub live: crate::pipeline::stream::LiveConfig,
@@ -153,6 +159,7 @@ impl Default for TwinConfig {
 }
 
 impl TwinConfig {
+    /// The replay check's settings (settle time, reach tolerance) with the rest at their defaults.
     pub fn replay_settings(&self) -> ReplaySettings {
         ReplaySettings {
             settle_s: self.settle_s,
@@ -204,16 +211,31 @@ impl Default for DemoConfig {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ConfigFileError {
+    /// The file could not be read (missing, unreadable).
     #[error("cannot read the configuration {}: {source}", path.display())]
     Read {
+        /// The configuration file.
         path: PathBuf,
+        /// What the operating system said.
         source: std::io::Error,
     },
-    /// The message of the TOML parser names the key and the line.
+    /// Not valid TOML, an unknown key or a value of the wrong type; the message of the TOML parser names the key
+    /// and the line.
     #[error("configuration {}: {message}", path.display())]
-    Parse { path: PathBuf, message: String },
+    Parse {
+        /// The configuration file, or the origin given to [`Config::from_toml`].
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// Well-formed, but a setting is out of its range or contradicts another; the message names the key.
     #[error("configuration {}: {message}", path.display())]
-    Invalid { path: PathBuf, message: String },
+    Invalid {
+        /// The configuration file, or the origin given to [`Config::from_toml`].
+        path: PathBuf,
+        /// Which key is wrong and why.
+        message: String,
+    },
 }
 
 impl Config {

@@ -30,18 +30,27 @@ pub const PREFERRED_SMOOTHERS: &[&str] = &["savgol", "hpstm"];
 /// What the demo did.
 #[derive(Debug, Clone, Serialize)]
 pub struct DemoReport {
+    /// The procedural clip's name.
     pub clip: String,
+    /// Frames of the clip that went through the chain (after `max_frames`).
     pub frames: u64,
+    /// The noise profile that corrupted the clip (`demo.noise_profile`).
     pub noise_profile: String,
+    /// Seed of the noise draw and of randomised smoothers.
     pub seed: u64,
+    /// The smoother that ran (the one `auto` picked, if so configured).
     pub smoother: String,
-    /// Mean per-joint position error against the clean motion, mm.
+    /// Mean per-joint position error of the noisy input against the clean motion, mm.
     pub mpjpe_noisy_mm: f64,
+    /// Mean per-joint position error of the smoothed skeleton against the clean motion, mm.
     pub mpjpe_smoothed_mm: f64,
     /// Frames through smoothing, retargeting, the twin and its replay check, per second of wall time.
     pub pipeline_fps: f64,
+    /// Wall time of the streaming run and its check, s.
     pub wall_s: f64,
+    /// Where the command log was written.
     pub command_log: PathBuf,
+    /// The pipeline's run summary (commands, rejections, reach, latency).
     pub run: RunSummary,
 }
 
@@ -49,12 +58,19 @@ pub struct DemoReport {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum DemoError {
+    /// `demo.noise_profile` names no profile; the message lists the known ones.
     #[error("demo.noise_profile: {0}")]
     NoiseProfile(String),
+    /// `demo.smoother` names a smoother the registry cannot build.
     #[error("demo.smoother: {0}")]
     Smoother(#[from] SmoothError),
+    /// `auto` found none of [`PREFERRED_SMOOTHERS`] buildable.
     #[error("none of the smoothers {tried:?} is available")]
-    NoSmoother { tried: Vec<String> },
+    NoSmoother {
+        /// The registry names tried, in order.
+        tried: Vec<String>,
+    },
+    /// The streaming run itself failed (command log, twin).
     #[error(transparent)]
     Follow(#[from] FollowError),
 }
@@ -151,7 +167,6 @@ pub fn run_demo(
         &AtomicBool::new(false),
         &mut hooks,
     )?;
-    drop(hooks);
     let wall_s = started.elapsed().as_secs_f64();
     let run = outcome.summary;
     Ok(DemoReport {

@@ -49,6 +49,7 @@ pub struct FrameFusion {
 }
 
 impl FrameFusion {
+    /// An empty accumulator for one frame's window predictions, fused by `fusion`.
     pub fn new(fusion: Fusion) -> Self {
         Self {
             fusion,
@@ -128,6 +129,7 @@ pub struct BoneLengthPrior {
 }
 
 impl BoneLengthPrior {
+    /// Forgets every skeleton seen (a new stretch of poses).
     pub fn clear(&mut self) {
         *self = Self::default();
     }
@@ -172,6 +174,8 @@ pub struct CoverageSums {
 }
 
 impl CoverageSums {
+    /// Counts, for each joint of one frame, whether `truth` lies inside the 1σ, 2σ and 3σ ellipsoids of
+    /// `covariances` (m²) around `estimate` (m).
     pub fn add(
         &mut self,
         estimate: &Pose,

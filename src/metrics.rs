@@ -21,13 +21,21 @@ use crate::skeleton::{BONE_COUNT, JOINT_COUNT, Pose, bone_lengths, joint, rigidl
 /// Metric means, in metres (accelerations per frame², jerk per frame³).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Metrics {
+    /// MPJPE, m.
     pub mpjpe: f64,
+    /// PA-MPJPE (after the per-frame rigid alignment), m.
     pub pa_mpjpe: f64,
+    /// RR-MPJPE (pelvis-relative), m.
     pub rr_mpjpe: f64,
+    /// MeanAccel of the prediction, m/frame².
     pub mean_accel: f64,
+    /// MeanJerk of the prediction, m/frame³.
     pub mean_jerk: f64,
+    /// SmoothNet's acceleration error against the ground truth, m/frame².
     pub accel_error: f64,
+    /// BoneMAE against the ground truth's canonical lengths, m.
     pub bone_mae: f64,
+    /// BoneStdDev of the prediction, m.
     pub bone_std: f64,
 }
 
@@ -81,11 +89,10 @@ impl MetricSums {
             }
             self.accel_count += JOINT_COUNT as f64;
         }
-        for k in 0..n.saturating_sub(3) {
+        for four in predicted.windows(4) {
+            let [p0, p1, p2, p3] = [&four[0], &four[1], &four[2], &four[3]];
             for j in 0..JOINT_COUNT {
-                let jerk = predicted[k + 3][j] - 3.0 * predicted[k + 2][j]
-                    + 3.0 * predicted[k + 1][j]
-                    - predicted[k][j];
+                let jerk = p3[j] - 3.0 * p2[j] + 3.0 * p1[j] - p0[j];
                 self.jerk += jerk.norm();
             }
             self.jerk_count += JOINT_COUNT as f64;
@@ -175,11 +182,13 @@ impl GtFreeSums {
         }
     }
 
+    /// Pools another set of stretches into this one.
     pub fn merge(&mut self, other: &GtFreeSums) {
         self.sums.merge(&other.sums);
         self.deviations.extend_from_slice(&other.deviations);
     }
 
+    /// The pooled measures, frame-weighted; NaN percentile when nothing was added.
     pub fn means(&self) -> GtFreeMetrics {
         let m = self.sums.means();
         let mut sorted = self.deviations.clone();

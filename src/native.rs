@@ -15,10 +15,22 @@ pub const ONNXRUNTIME_LIBRARY: &str = "libonnxruntime.so.1.31.1";
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum NativeError {
+    /// A library or model file is absent (setup not run, or the cache moved).
     #[error("{what} is missing: {} does not exist. Run `scripts/setup` once to install it", path.display())]
-    Missing { what: &'static str, path: PathBuf },
+    Missing {
+        /// What it is, e.g. `ONNX Runtime` or `the BlazePose detector model`.
+        what: &'static str,
+        /// Where it was looked for.
+        path: PathBuf,
+    },
+    /// The ONNX Runtime library exists but cannot be loaded (wrong version or architecture).
     #[error("ONNX Runtime could not be loaded from {}: {message}", path.display())]
-    OnnxRuntime { path: PathBuf, message: String },
+    OnnxRuntime {
+        /// The shared library.
+        path: PathBuf,
+        /// The loader's message.
+        message: String,
+    },
 }
 
 /// The cache folder: `ESFP_CACHE` if set, else the clone's `.cache` as configured at build time.

@@ -39,11 +39,17 @@ pub enum Profile {
 /// The parameters of the four corruptions (metres, frames, probabilities).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NoiseParams {
+    /// σ of the i.i.d. Gaussian per coordinate (corruption 1), m.
     pub gaussian_sigma_m: f64,
+    /// Half-width `s` of the bone-length multiplier U[1−s, 1+s] (corruption 2), dimensionless.
     pub bone_scale_jitter: f64,
+    /// σ_t of the temporal jitter before its moving average (corruption 3), m.
     pub temporal_sigma_m: f64,
+    /// Width `w` of that moving average, frames (1: no averaging).
     pub temporal_window_frames: usize,
+    /// Probability `p` that a (frame, joint) becomes an outlier (corruption 4).
     pub outlier_probability: f64,
+    /// Half-width `a` of an outlier's uniform offset per axis, m.
     pub outlier_amplitude_m: f64,
     /// Apply the fitted estimator model ([`estimator::blazepose`]) after the four corruptions.
     #[serde(default)]
@@ -51,6 +57,7 @@ pub struct NoiseParams {
 }
 
 impl Profile {
+    /// The profile's corruption parameters (the one place their values are defined).
     pub fn params(self) -> NoiseParams {
         match self {
             Profile::Train => NoiseParams {
@@ -87,6 +94,7 @@ impl Profile {
         }
     }
 
+    /// The profile's name on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             Profile::Train => "train",

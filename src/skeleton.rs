@@ -16,29 +16,53 @@ pub type Pose = [Vector3<f64>; JOINT_COUNT];
 
 /// Joint indices, named as in SMPL.
 pub mod joint {
+    /// SMPL joint 0, the pelvis (the root).
     pub const PELVIS: usize = 0;
+    /// SMPL joint 1, the left hip (child of pelvis).
     pub const LEFT_HIP: usize = 1;
+    /// SMPL joint 2, the right hip (child of pelvis).
     pub const RIGHT_HIP: usize = 2;
+    /// SMPL joint 3, spine1 (child of pelvis).
     pub const SPINE1: usize = 3;
+    /// SMPL joint 4, the left knee (child of left hip).
     pub const LEFT_KNEE: usize = 4;
+    /// SMPL joint 5, the right knee (child of right hip).
     pub const RIGHT_KNEE: usize = 5;
+    /// SMPL joint 6, spine2 (child of spine1).
     pub const SPINE2: usize = 6;
+    /// SMPL joint 7, the left ankle (child of left knee).
     pub const LEFT_ANKLE: usize = 7;
+    /// SMPL joint 8, the right ankle (child of right knee).
     pub const RIGHT_ANKLE: usize = 8;
+    /// SMPL joint 9, spine3 (child of spine2).
     pub const SPINE3: usize = 9;
+    /// SMPL joint 10, the left foot (child of left ankle).
     pub const LEFT_FOOT: usize = 10;
+    /// SMPL joint 11, the right foot (child of right ankle).
     pub const RIGHT_FOOT: usize = 11;
+    /// SMPL joint 12, the neck (child of spine3).
     pub const NECK: usize = 12;
+    /// SMPL joint 13, the left collar (child of spine3).
     pub const LEFT_COLLAR: usize = 13;
+    /// SMPL joint 14, the right collar (child of spine3).
     pub const RIGHT_COLLAR: usize = 14;
+    /// SMPL joint 15, the head (child of neck).
     pub const HEAD: usize = 15;
+    /// SMPL joint 16, the left shoulder (child of left collar).
     pub const LEFT_SHOULDER: usize = 16;
+    /// SMPL joint 17, the right shoulder (child of right collar).
     pub const RIGHT_SHOULDER: usize = 17;
+    /// SMPL joint 18, the left elbow (child of left shoulder).
     pub const LEFT_ELBOW: usize = 18;
+    /// SMPL joint 19, the right elbow (child of right shoulder).
     pub const RIGHT_ELBOW: usize = 19;
+    /// SMPL joint 20, the left wrist (child of left elbow).
     pub const LEFT_WRIST: usize = 20;
+    /// SMPL joint 21, the right wrist (child of right elbow).
     pub const RIGHT_WRIST: usize = 21;
+    /// SMPL joint 22, the left hand (child of left wrist).
     pub const LEFT_HAND: usize = 22;
+    /// SMPL joint 23, the right hand (child of right wrist).
     pub const RIGHT_HAND: usize = 23;
 }
 

@@ -101,11 +101,11 @@ fn main() -> ExitCode {
             report.failures.len()
         ));
     }
-    if let Some(path) = &args.json {
-        if let Err(error) = std::fs::write(path, &json_lines) {
-            eprintln!("esfp-fuzz: error: cannot write {}: {error}", path.display());
-            return ExitCode::from(1);
-        }
+    if let Some(path) = &args.json
+        && let Err(error) = std::fs::write(path, &json_lines)
+    {
+        eprintln!("esfp-fuzz: error: cannot write {}: {error}", path.display());
+        return ExitCode::from(1);
     }
     if failed {
         ExitCode::from(1)

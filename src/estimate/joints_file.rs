@@ -22,30 +22,54 @@ pub const VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum JointsFileError {
+    /// The file could not be opened, read or written.
     #[error("{}: {message}", path.display())]
-    Io { path: PathBuf, message: String },
+    Io {
+        /// The joint file.
+        path: PathBuf,
+        /// What the operating system said.
+        message: String,
+    },
+    /// A `.json` file that is not valid JSON or does not have the schema's shape.
     #[error("{}: line {line}, column {column}: {message}", path.display())]
     Json {
+        /// The joint file.
         path: PathBuf,
+        /// 1-based line of the problem.
         line: usize,
+        /// 1-based column of the problem.
         column: usize,
+        /// The parser's message.
         message: String,
     },
+    /// A `.csv` row whose field is missing or not a number.
     #[error("{}: line {line}, field `{field}`: {message}", path.display())]
     Csv {
+        /// The joint file.
         path: PathBuf,
+        /// 1-based line of the row.
         line: usize,
+        /// The column's header name.
         field: String,
+        /// What is wrong with the value.
         message: String,
     },
+    /// Parsed, but a value breaks the schema (version, joint count, non-finite coordinate, frame order).
     #[error("{}: field `{field}`: {message}", path.display())]
     Schema {
+        /// The joint file.
         path: PathBuf,
+        /// The schema field, e.g. `frames[3].joints`.
         field: String,
+        /// What the schema expects instead.
         message: String,
     },
+    /// The extension is neither `.json` nor `.csv`.
     #[error("{}: unknown joint-file format (use a .json or .csv extension)", path.display())]
-    UnknownFormat { path: PathBuf },
+    UnknownFormat {
+        /// The file as given.
+        path: PathBuf,
+    },
 }
 
 /// File-level facts stored with the frames.
@@ -60,7 +84,9 @@ pub struct JointsMeta {
 /// A whole joint file in memory.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct JointsFile {
+    /// The file-level facts (frame rate, source).
     pub meta: JointsMeta,
+    /// Every frame in file order, including the ones without a person.
     pub frames: Vec<EstimatedFrame>,
 }
 
@@ -564,6 +590,7 @@ pub struct JointsFileEstimator {
 }
 
 impl JointsFileEstimator {
+    /// Reads the whole joint file; the frames are then replayed one per call, as if estimated.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, JointsFileError> {
         let file = read(path)?;
         Ok(Self {

@@ -20,9 +20,13 @@ use crate::skeleton::JOINT_COUNT;
 /// Pinhole intrinsics in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {
+    /// Focal length along x (image columns), pixels.
     pub fx: f64,
+    /// Focal length along y (image rows, down), pixels.
     pub fy: f64,
+    /// Principal point's column, pixels from the left edge.
     pub cx: f64,
+    /// Principal point's row, pixels from the top edge.
     pub cy: f64,
 }
 
@@ -52,7 +56,10 @@ impl Intrinsics {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CameraModel {
     /// From a horizontal field of view, for whatever picture size arrives.
-    HorizontalFov { degrees: f64 },
+    HorizontalFov {
+        /// The full horizontal field of view, degrees (1..179).
+        degrees: f64,
+    },
     /// Fixed, calibrated intrinsics.
     Fixed(Intrinsics),
 }
@@ -69,6 +76,7 @@ impl Default for CameraModel {
 }
 
 impl CameraModel {
+    /// The intrinsics for a picture of `width` × `height` pixels.
     pub fn intrinsics_for(&self, width: u32, height: u32) -> Intrinsics {
         match *self {
             CameraModel::HorizontalFov { degrees } => {
@@ -105,7 +113,7 @@ pub fn root_translation(
     let mut used = 0;
     for i in 0..count {
         let w = weights[i];
-        if !(w >= threshold) || !(w > 0.0) {
+        if !(w >= threshold && w > 0.0) {
             continue;
         }
         let p = &world_m[i];

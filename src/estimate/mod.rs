@@ -35,7 +35,9 @@ pub struct PoseEstimate {
 /// The outcome for one frame of the source.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EstimatedFrame {
+    /// The source frame's index, from 0 (gaps where a source skipped frames).
     pub index: u64,
+    /// The source frame's presentation time, s from the source's start.
     pub time_s: f64,
     /// `None`: no person in this frame.
     pub pose: Option<PoseEstimate>,
@@ -44,7 +46,9 @@ pub struct EstimatedFrame {
 /// Counters that describe a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct EstimatorStats {
+    /// Frames estimated so far.
     pub frames: u64,
+    /// Of those, the frames in which a person was found.
     pub frames_with_pose: u64,
     /// How often a person detector ran (BlazePose: only when tracking was lost).
     pub detector_calls: u64,
@@ -54,12 +58,16 @@ pub struct EstimatorStats {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum EstimateError {
+    /// The frames could not be read (video, image folder, camera).
     #[error(transparent)]
     Source(#[from] SourceError),
+    /// The BlazePose models could not be loaded or run.
     #[error(transparent)]
     BlazePose(#[from] blazepose::BlazePoseError),
+    /// The ROMP model could not be loaded or run.
     #[error(transparent)]
     Romp(#[from] romp::RompError),
+    /// A joint file used as the estimate could not be read.
     #[error(transparent)]
     JointsFile(#[from] joints_file::JointsFileError),
 }
@@ -82,6 +90,8 @@ pub trait Estimator {
 
 /// A per-frame model: one picture in, at most one person out.
 pub trait FrameModel {
+    /// The person in `frame`, camera frame in metres, or `None` when nobody is in view; an error only when the
+    /// model itself fails.
     fn estimate_frame(&mut self, frame: &Frame) -> Result<Option<PoseEstimate>, EstimateError>;
     /// How often the model's person detector ran so far.
     fn detector_calls(&self) -> u64;
@@ -105,6 +115,7 @@ pub struct FrameEstimator<S, M> {
 }
 
 impl<S: FrameSource, M: FrameModel> FrameEstimator<S, M> {
+    /// Estimates every frame `source` yields with `model`, in order.
     pub fn new(source: S, model: M) -> Self {
         Self {
             source,
@@ -114,6 +125,7 @@ impl<S: FrameSource, M: FrameModel> FrameEstimator<S, M> {
         }
     }
 
+    /// The per-frame model (for its diagnostics).
     pub fn model(&self) -> &M {
         &self.model
     }
@@ -150,13 +162,16 @@ impl<S: FrameSource, M: FrameModel> Estimator for FrameEstimator<S, M> {
 
 /// BlazePose → SMPL-24 → camera frame, as one per-frame model.
 pub struct BlazePoseModel {
+    /// Detector + landmarks with their ROI tracking state.
     pub pipeline: blazepose::BlazePose,
+    /// How the intrinsics are chosen for the lifting into the camera frame.
     pub camera: lifting::CameraModel,
     /// The last frame's raw landmarks (for diagnostics and reference checks).
     pub last_landmarks: Option<blazepose::PoseLandmarks>,
 }
 
 impl BlazePoseModel {
+    /// The model that lifts `pipeline`'s landmarks with `camera`'s intrinsics.
     pub fn new(pipeline: blazepose::BlazePose, camera: lifting::CameraModel) -> Self {
         Self {
             pipeline,

@@ -16,6 +16,7 @@
 //! its joints are projected with its weak-perspective camera into the picture, and the root translation in the
 //! camera frame is then solved with the same perspective least squares as BlazePose's lifting, using K.
 
+use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
@@ -27,31 +28,52 @@ use super::source::Frame;
 use super::{EstimateError, FrameModel, PoseEstimate};
 use crate::skeleton::{JOINT_COUNT, Pose};
 
+/// Side of ROMP's square input tensor, pixels (the letterboxed frame).
 pub const ROMP_INPUT_SIZE: usize = 512;
+/// Side of ROMP's centre and parameter maps, cells (the input downsampled 8×).
 pub const ROMP_GRID: usize = 64;
 
 /// Errors of the ROMP backend.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RompError {
+    /// The file is missing or ONNX Runtime cannot load it.
     #[error("{}: cannot load the ROMP model: {message}", path.display())]
-    Load { path: PathBuf, message: String },
+    Load {
+        /// The `.onnx` file given with `--romp-model`.
+        path: PathBuf,
+        /// ONNX Runtime's message.
+        message: String,
+    },
+    /// The model loads but lacks an input or output the ROMP export has.
     #[error("{}: the ROMP model lacks {what} (see docs/joints-file.md, section \"ROMP models\")", path.display())]
-    Signature { path: PathBuf, what: String },
+    Signature {
+        /// The `.onnx` file.
+        path: PathBuf,
+        /// The missing tensor, by name.
+        what: String,
+    },
+    /// Inference itself failed.
     #[error("ROMP inference failed: {0}")]
     Runtime(#[from] ort::Error),
+    /// An output tensor has another size than the ROMP export's.
     #[error("ROMP output {output} has {found} values, expected {expected}")]
     OutputShape {
+        /// The output tensor's name.
         output: &'static str,
+        /// Values the ROMP export gives.
         expected: usize,
+        /// Values this model gave.
         found: usize,
     },
 }
 
+/// Settings of the ROMP backend.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RompConfig {
     /// Minimum centre-map confidence for a person.
     pub min_center: f32,
+    /// ONNX Runtime intra-op threads for the network.
     pub intra_threads: usize,
 }
 
@@ -144,7 +166,10 @@ pub fn decode(
         .iter()
         .enumerate()
         .max_by(|a, b| a.1.total_cmp(b.1))?;
-    if !(confidence >= min_center) {
+    if confidence
+        .partial_cmp(&min_center)
+        .is_none_or(Ordering::is_lt)
+    {
         return None;
     }
     let at = |channel: usize| f64::from(joints_map[channel * cells + best]);
@@ -152,7 +177,7 @@ pub fn decode(
         std::array::from_fn(|j| Vector3::new(at(3 * j), at(3 * j + 1), at(3 * j + 2)));
     let camera = |c: usize| f64::from(cam_map[c * cells + best]);
     let (s, tx, ty) = (camera(0), camera(1), camera(2));
-    if !(s > 0.0) {
+    if s.is_nan() || s <= 0.0 {
         return None;
     }
     // Input square → picture: the square spans the long side, centred.

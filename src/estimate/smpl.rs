@@ -21,8 +21,8 @@ use nalgebra::Vector3;
 
 use crate::skeleton::{JOINT_COUNT, Pose, joint};
 
-/// BlazePose landmark indices (BLAZEPOSE.md §7).
-pub mod landmark {
+/// BlazePose landmark indices (BLAZEPOSE.md §7); only this module maps them, so they stay inside the crate.
+pub(crate) mod landmark {
     pub const LEFT_EAR: usize = 7;
     pub const RIGHT_EAR: usize = 8;
     pub const LEFT_SHOULDER: usize = 11;
@@ -45,6 +45,7 @@ pub mod landmark {
     pub const RIGHT_FOOT_INDEX: usize = 32;
 }
 
+/// Body landmarks of BlazePose GHUM (the length of every landmark array this module reads).
 pub const BLAZEPOSE_LANDMARKS: usize = 33;
 
 /// SMPL joints that are one BlazePose landmark each: (SMPL joint, landmark).
@@ -63,12 +64,15 @@ pub const DIRECT: [(usize, usize); 12] = [
     (joint::RIGHT_WRIST, landmark::RIGHT_WRIST),
 ];
 
-/// Fraction of the way from pelvis to neck (fitted, see the module note).
+/// Spine1's fraction of the way from pelvis to neck (fitted, see the module note).
 pub const SPINE1_FRACTION: f64 = 0.227;
+/// Spine2's fraction of the way from pelvis to neck (fitted, as [`SPINE1_FRACTION`]).
 pub const SPINE2_FRACTION: f64 = 0.486;
+/// Spine3's fraction of the way from pelvis to neck (fitted, as [`SPINE1_FRACTION`]).
 pub const SPINE3_FRACTION: f64 = 0.588;
 /// Collar = neck + a·(shoulder − neck) + b·(pelvis − neck) (fitted).
 pub const COLLAR_TOWARD_SHOULDER: f64 = 0.424;
+/// The `b` of [`COLLAR_TOWARD_SHOULDER`]'s formula: the collar's pull from the neck toward the pelvis (fitted).
 pub const COLLAR_TOWARD_PELVIS: f64 = 0.139;
 /// Neck = mid-shoulder + this · (mid-ear − mid-shoulder) (reference value, kept).
 pub const NECK_TOWARD_EARS: f64 = 0.25;

@@ -15,8 +15,11 @@ pub struct Frame {
     pub index: u64,
     /// Presentation time in seconds from the start of the source.
     pub time_s: f64,
+    /// Picture width, pixels.
     pub width: u32,
+    /// Picture height, pixels.
     pub height: u32,
+    /// `width * height * 3` bytes, R, G, B per pixel.
     pub rgb: Vec<u8>,
 }
 
@@ -24,26 +27,67 @@ pub struct Frame {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SourceError {
+    /// FFmpeg cannot open the file (missing, not a media file).
     #[error("{}: cannot open as a video: {message}", path.display())]
-    OpenVideo { path: PathBuf, message: String },
-    #[error("{}: contains no video stream", path.display())]
-    NoVideoStream { path: PathBuf },
-    #[error("{}: decoding failed at frame {index}: {message}", path.display())]
-    Decode {
+    OpenVideo {
+        /// The video file.
         path: PathBuf,
-        index: u64,
+        /// FFmpeg's message.
         message: String,
     },
+    /// A media file without a video stream (audio only).
+    #[error("{}: contains no video stream", path.display())]
+    NoVideoStream {
+        /// The media file.
+        path: PathBuf,
+    },
+    /// A frame could not be decoded or converted to RGB24.
+    #[error("{}: decoding failed at frame {index}: {message}", path.display())]
+    Decode {
+        /// The video file.
+        path: PathBuf,
+        /// The 0-based frame that failed.
+        index: u64,
+        /// FFmpeg's message.
+        message: String,
+    },
+    /// The image folder cannot be listed.
     #[error("{}: cannot read the folder: {message}", path.display())]
-    ReadFolder { path: PathBuf, message: String },
+    ReadFolder {
+        /// The folder.
+        path: PathBuf,
+        /// What the operating system said.
+        message: String,
+    },
+    /// The image folder holds no picture this source reads.
     #[error("{}: the folder holds no .png/.jpg/.jpeg images", path.display())]
-    EmptyFolder { path: PathBuf },
+    EmptyFolder {
+        /// The folder.
+        path: PathBuf,
+    },
+    /// One picture of an image folder cannot be decoded.
     #[error("{}: cannot decode the image: {message}", path.display())]
-    Image { path: PathBuf, message: String },
+    Image {
+        /// The picture.
+        path: PathBuf,
+        /// The decoder's message.
+        message: String,
+    },
+    /// The camera cannot be opened or stopped delivering frames.
     #[error("camera {index}: {message}")]
-    Camera { index: u32, message: String },
+    Camera {
+        /// The camera's index (`--camera N`).
+        index: u32,
+        /// The camera driver's message.
+        message: String,
+    },
+    /// This build cannot do what was asked (a camera without the `camera` feature).
     #[error("{what}")]
-    Unsupported { what: String },
+    Unsupported {
+        /// What is missing and how to get it.
+        what: String,
+    },
+    /// The decoding thread of a [`Prefetch`] ended without an error of its own (it panicked).
     #[error("the frame-reading thread stopped unexpectedly")]
     ThreadLost,
 }

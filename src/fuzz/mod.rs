@@ -30,7 +30,9 @@ pub type Outcome = String;
 /// Settings of one fuzzing run.
 #[derive(Debug, Clone)]
 pub struct FuzzConfig {
+    /// Inputs to execute (seeds first, then mutants of the corpus).
     pub inputs: u64,
+    /// Seed of the mutator's random numbers: the same seed gives the same inputs.
     pub seed: u64,
     /// Largest input the mutator produces, bytes.
     pub max_len: usize,
@@ -58,25 +60,37 @@ impl Default for FuzzConfig {
 /// One input that made a target panic.
 #[derive(Debug, Clone)]
 pub struct Failure {
+    /// Which input of the run it was (0-based, seeds first).
     pub index: u64,
+    /// The panic's message.
     pub message: String,
+    /// The input's bytes.
     pub input: Vec<u8>,
+    /// Where it was written, when the run had a failures folder.
     pub saved_to: Option<PathBuf>,
 }
 
 /// What a run did.
 #[derive(Debug, Clone)]
 pub struct FuzzReport {
+    /// The target's name.
     pub target: &'static str,
+    /// Inputs executed.
     pub inputs: u64,
+    /// Wall time of the run.
     pub elapsed: Duration,
+    /// Seed inputs the target supplied (plus the stored regressions).
     pub seeds: usize,
+    /// Corpus size at the end: the inputs kept because they gave a new outcome shape.
     pub corpus: usize,
+    /// Distinct outcome shapes seen.
     pub distinct_outcomes: usize,
+    /// Every input that panicked.
     pub failures: Vec<Failure>,
 }
 
 impl FuzzReport {
+    /// Throughput of the run, inputs per second of wall time.
     pub fn inputs_per_s(&self) -> f64 {
         self.inputs as f64 / self.elapsed.as_secs_f64().max(1e-9)
     }

@@ -51,12 +51,14 @@ pub const EXTREME_NUMBERS: &[&str] = &[
     "e5",
 ];
 
+/// Byte-level and dictionary mutations of corpus inputs (flips, inserts, splices, number rewrites).
 pub struct Mutator {
     dictionary: &'static [&'static str],
     max_len: usize,
 }
 
 impl Mutator {
+    /// A mutator that inserts words of `dictionary` and never grows an input beyond `max_len` bytes.
     pub fn new(dictionary: &'static [&'static str], max_len: usize) -> Self {
         Mutator {
             dictionary,

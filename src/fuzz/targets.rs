@@ -23,8 +23,11 @@ use crate::skeleton::JOINT_COUNT;
 
 /// One fuzz target.
 pub struct Target {
+    /// Name on the command line (`esfp-fuzz NAME`).
     pub name: &'static str,
+    /// One line on what it feeds and to which parser.
     pub about: &'static str,
+    /// Valid inputs the corpus starts from.
     pub seeds: fn() -> Vec<Vec<u8>>,
     /// Runs one input; returns its outcome shape. Panics (or failed assertions) are the bugs we look for.
     pub execute: fn(&[u8]) -> Outcome,
@@ -32,6 +35,7 @@ pub struct Target {
     pub dictionary: &'static [&'static str],
 }
 
+/// Every target, one per parser or protocol that reads outside input.
 pub const TARGETS: &[Target] = &[
     Target {
         name: "gcode",
@@ -428,10 +432,10 @@ fn bvh_seeds() -> Vec<Vec<u8>> {
     files.truncate(2);
     files.push(data.join("cmu/cmu_01_01_raw31.bvh"));
     for file in files {
-        if let Ok(text) = std::fs::read_to_string(&file) {
-            if let Some(cut) = truncate_bvh(&text, 6) {
-                seeds.push(cut.into_bytes());
-            }
+        if let Ok(text) = std::fs::read_to_string(&file)
+            && let Some(cut) = truncate_bvh(&text, 6)
+        {
+            seeds.push(cut.into_bytes());
         }
     }
     seeds

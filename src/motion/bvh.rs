@@ -14,20 +14,30 @@ use super::MotionError;
 /// One motion channel of a joint.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Channel {
+    /// `Xposition`: translation along the file's x axis, in the file's length unit.
     PositionX,
+    /// `Yposition`: translation along the file's y axis.
     PositionY,
+    /// `Zposition`: translation along the file's z axis.
     PositionZ,
+    /// `Xrotation`: rotation about the file's x axis, degrees.
     RotationX,
+    /// `Yrotation`: rotation about the file's y axis, degrees.
     RotationY,
+    /// `Zrotation`: rotation about the file's z axis, degrees.
     RotationZ,
 }
 
 /// A joint of the hierarchy, in file order (parents before children).
 #[derive(Clone, Debug)]
 pub struct BvhJoint {
+    /// The joint's name as written after `ROOT` / `JOINT` (`End Site`s are not joints here).
     pub name: String,
+    /// Index of the parent joint in [`Bvh::joints`]; `None` for the root.
     pub parent: Option<usize>,
+    /// `OFFSET` from the parent's origin, in the file's length unit and axes.
     pub offset: Vector3<f64>,
+    /// The joint's channels in the order its frame values come.
     pub channels: Vec<Channel>,
     /// Index of this joint's first channel in a frame's row.
     pub first_channel: usize,
@@ -36,8 +46,11 @@ pub struct BvhJoint {
 /// A parsed BVH file.
 #[derive(Clone, Debug)]
 pub struct Bvh {
+    /// The file it was read from (for messages).
     pub path: PathBuf,
+    /// The hierarchy, parents before children.
     pub joints: Vec<BvhJoint>,
+    /// `Frame Time`, s per frame (positive, at most a second).
     pub frame_time_s: f64,
     /// One row of channel values per frame.
     pub frames: Vec<Vec<f64>>,
@@ -259,7 +272,7 @@ impl Bvh {
         }
         // Resampling to the target rate makes (frames × frame time × rate) poses: an absurd frame time (found by
         // the fuzzer: 1540841 s) would ask for terabytes. Motion capture is never slower than 1 frame per second.
-        if !(frame_time_s <= MAX_FRAME_TIME_S) {
+        if !frame_time_s.is_finite() || frame_time_s > MAX_FRAME_TIME_S {
             tokens.next -= 1;
             return Err(tokens.error(format!(
                 "frame time {frame_time_s} s is longer than {MAX_FRAME_TIME_S} s"

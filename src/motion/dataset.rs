@@ -13,12 +13,16 @@ use super::MotionError;
 /// A dataset split.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Split {
+    /// What the learned smoother is trained on.
     Train,
+    /// What settings and checkpoints are chosen on.
     Validation,
+    /// Held out: what the benchmark reports.
     Test,
 }
 
 impl Split {
+    /// The split's name on the command line and in file names (`train`, `validation`, `test`).
     pub fn name(self) -> &'static str {
         match self {
             Split::Train => "train",
@@ -57,11 +61,13 @@ pub fn data_dir() -> PathBuf {
     }
 }
 
-/// Archive paths relative to the data folder.
+/// Bandai Namco Research Motion dataset 1, relative to the data folder.
 pub const BANDAI_DS1_ARCHIVE: &str =
     "mocap/bandai_namco/Bandai-Namco-Research-Motiondataset-1.tar.xz";
+/// Bandai Namco Research Motion dataset 2 (styles), relative to the data folder.
 pub const BANDAI_DS2_ARCHIVE: &str =
     "mocap/bandai_namco/Bandai-Namco-Research-Motiondataset-2.tar.xz";
+/// CMU subjects 01–07 retargeted onto iClone's CC_Base rig, relative to the data folder.
 pub const CMU_ICLONE_ARCHIVE: &str = "mocap/cmu/IClone-CMU-Mocap_subjects01-07_CCBase.tar.xz";
 /// CMU trial 01_01 on the raw 31-joint skeleton: in no split (the same trial is in the iClone set).
 pub const CMU_RAW31_FILE: &str = "mocap/cmu/cmu_01_01_raw31.bvh";

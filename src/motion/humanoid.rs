@@ -84,9 +84,7 @@ fn normalise(name: &str) -> (Option<Side>, String) {
 
 /// Every base word of the alias lists.
 fn is_part_word(word: &str) -> bool {
-    PARTS
-        .iter()
-        .any(|(_, aliases)| aliases.iter().any(|a| *a == word))
+    PARTS.iter().any(|(_, aliases)| aliases.contains(&word))
         || matches!(word, "hipjoint" | "clavicle" | "collar" | "shoulder")
 }
 

@@ -26,43 +26,80 @@ pub const TARGET_FPS: f64 = 30.0;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum MotionError {
+    /// A file or folder could not be read.
     #[error("cannot read {}: {source}", file.display())]
     Io {
+        /// The file or folder.
         file: PathBuf,
+        /// What the operating system said.
         source: std::io::Error,
     },
+    /// Not a BVH file, or one that breaks the format (a missing keyword, a short frame row, a bad number).
     #[error("{}:{line}: malformed BVH: {message}", file.display())]
     Malformed {
+        /// The BVH file.
         file: PathBuf,
+        /// 1-based line of the problem.
         line: usize,
+        /// What was expected there.
         message: String,
     },
+    /// A well-formed BVH whose joint names match none of the rigs in [`rigs`] nor the name-based mapping.
     #[error("{}: the joints match none of the known rigs (Bandai Namco, CC_Base, raw CMU); first joints: {first_joints}", file.display())]
-    UnknownRig { file: PathBuf, first_joints: String },
+    UnknownRig {
+        /// The BVH file.
+        file: PathBuf,
+        /// The file's first joint names, comma-separated.
+        first_joints: String,
+    },
+    /// The file looks like a known rig but lacks one of the joints its map reads.
     #[error("{}: the {rig} rig needs joint `{joint}`, which the file lacks", file.display())]
     MissingJoint {
+        /// The BVH file.
         file: PathBuf,
+        /// The rig it was recognised as.
         rig: &'static str,
+        /// The rig joint that is missing.
         joint: &'static str,
     },
+    /// The name-based mapping found no joint for some SMPL joints.
     #[error("{}: cannot map the skeleton onto SMPL-24: no joint found for {missing} (the file's joints: {joints})", file.display())]
     Unmappable {
+        /// The BVH file.
         file: PathBuf,
+        /// The SMPL joints without a match, comma-separated.
         missing: String,
+        /// The file's joint names, comma-separated.
         joints: String,
     },
+    /// The file declares no frames.
     #[error("{}: the clip has no frames", file.display())]
-    Empty { file: PathBuf },
+    Empty {
+        /// The BVH file.
+        file: PathBuf,
+    },
+    /// A dataset archive could not be unpacked into the cache.
     #[error("cannot extract {}: {message}", archive.display())]
-    Extract { archive: PathBuf, message: String },
+    Extract {
+        /// The archive.
+        archive: PathBuf,
+        /// What `tar` said.
+        message: String,
+    },
+    /// A file or folder of `../shared/data` that a split needs is absent.
     #[error("{} is missing: the shared motion data is not where it should be", path.display())]
-    MissingData { path: PathBuf },
+    MissingData {
+        /// The missing path.
+        path: PathBuf,
+    },
 }
 
 /// A motion clip.
 #[derive(Clone, Debug)]
 pub struct Clip {
+    /// Where it came from: the file stem, with `#mirror` for a mirrored copy.
     pub name: String,
+    /// Frames per second (loaders resample to [`TARGET_FPS`]).
     pub fps: f64,
     /// Joints in the body frame, metres.
     pub frames: Vec<Pose>,

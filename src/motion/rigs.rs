@@ -13,8 +13,11 @@ pub enum Source {
     Joint(&'static str),
     /// `from + t·(to − from)` between two rig joint origins; `t > 1` extends past `to`.
     Lerp {
+        /// The rig joint at `t = 0`.
         from: &'static str,
+        /// The rig joint at `t = 1`.
         to: &'static str,
+        /// Where between (or beyond) them.
         t: f64,
     },
 }
@@ -75,6 +78,7 @@ impl Rig {
         names
     }
 
+    /// The rig's human-readable name (for messages).
     pub fn name(self) -> &'static str {
         match self {
             Rig::BandaiNamco => "Bandai Namco 22-joint",

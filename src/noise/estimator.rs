@@ -39,26 +39,38 @@ pub const SWAP_CHAINS: [([usize; 4], [usize; 4]); 2] = [
 /// σ and ρ of one AR(1) process per axis class.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 pub struct AxisNoise {
+    /// Stationary σ of each of the two axes across the camera ray (the image plane), m.
     pub plane_sigma_m: f64,
+    /// Frame-to-frame correlation ρ of those axes (AR(1) coefficient, 0..1).
     pub plane_rho: f64,
+    /// Stationary σ along the camera ray (depth), m.
     pub ray_sigma_m: f64,
+    /// Frame-to-frame correlation ρ along the ray.
     pub ray_rho: f64,
 }
 
 /// The fitted model (the file's `model` object).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 pub struct EstimatorNoise {
+    /// One process per SMPL joint, in joint order (24).
     pub joints: Vec<AxisNoise>,
+    /// The process shared by every joint (the whole body moving).
     pub common: AxisNoise,
-    /// 24 × 24 mixing matrices of the per-joint processes (rows: joints).
+    /// 24 × 24 mixing matrix of the per-joint image-plane processes (rows: joints).
     pub plane_mixing: Vec<Vec<f64>>,
+    /// 24 × 24 mixing matrix of the per-joint along-ray processes (rows: joints).
     pub ray_mixing: Vec<Vec<f64>>,
+    /// Probability per (frame, joint) of a heavy-tail innovation.
     pub outlier_probability: f64,
     /// Size of a heavy-tail innovation, in units of the process's standard deviation.
     pub outlier_scale: f64,
+    /// Share of (frame, limb) inside a left/right swap of [`SWAP_CHAINS`]: a swap starts with this over its length.
     pub swap_probability: f64,
+    /// Length of a swap, frames (rounded).
     pub swap_mean_frames: f64,
+    /// Share of frames dropped (the previous noisy frame repeated): a drop starts with this over its length.
     pub drop_probability: f64,
+    /// Length of a drop, frames (rounded).
     pub drop_mean_frames: f64,
 }
 

@@ -46,30 +46,53 @@ const WINDOW_VALUES: usize = WINDOW * FRAME_VALUES;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum HpstmError {
+    /// ONNX Runtime or the model file is not installed.
     #[error(transparent)]
     Native(#[from] NativeError),
+    /// The model file exists but ONNX Runtime cannot load it.
     #[error("cannot load the smoothing model {path}: {message}")]
-    Load { path: PathBuf, message: String },
+    Load {
+        /// The `.onnx` file.
+        path: PathBuf,
+        /// ONNX Runtime's message.
+        message: String,
+    },
+    /// The model lacks an input or output of the HPSTM export's signature.
     #[error(
         "the smoothing model {path} lacks the {what} `{name}` (input `noisy`, outputs `joints`, `covariance`)"
     )]
     MissingTensor {
+        /// The `.onnx` file.
         path: PathBuf,
+        /// `input` or `output`.
         what: &'static str,
+        /// The tensor's name.
         name: &'static str,
     },
+    /// The configured look-ahead does not fit the model's window.
     #[error("look-ahead {lookahead} frames is outside 0..={max} for a {window}-frame window")]
     Lookahead {
+        /// The configured look-ahead, frames.
         lookahead: usize,
+        /// The largest the window allows ([`FULL_LOOKAHEAD`]).
         max: usize,
+        /// The model's window, frames.
         window: usize,
     },
+    /// Inference itself failed.
     #[error("smoothing model inference failed: {message}")]
-    Inference { message: String },
+    Inference {
+        /// ONNX Runtime's message.
+        message: String,
+    },
+    /// An output tensor has another size than the window asks for: a model of another window or joint set.
     #[error("the smoothing model returned {found} values for `{name}`, expected {expected}")]
     OutputSize {
+        /// The output tensor's name.
         name: &'static str,
+        /// Values it gave.
         found: usize,
+        /// Values a window of this model needs.
         expected: usize,
     },
 }
@@ -77,9 +100,11 @@ pub enum HpstmError {
 /// Settings of one [`Hpstm`] instance.
 #[derive(Clone, Debug)]
 pub struct HpstmConfig {
+    /// The exported `.onnx` model (a registry name resolves it in the model cache).
     pub model: PathBuf,
     /// Future frames a frame waits for (0..=30).
     pub lookahead_frames: usize,
+    /// How the overlapping windows' predictions of one frame are fused.
     pub fusion: Fusion,
     /// Windows per inference call (1: streaming).
     pub batch_windows: usize,
@@ -216,7 +241,9 @@ pub const METHOD_NAMES: &[&str] = &[
 
 /// One window's prediction: per position, the joints and their covariances.
 pub struct WindowPrediction {
+    /// Joints per window position, in the input's frame (metres).
     pub joints: Vec<Pose>,
+    /// Per window position, each joint's 3×3 position covariance, m².
     pub covariances: Vec<[Matrix3<f64>; JOINT_COUNT]>,
 }
 
@@ -246,6 +273,7 @@ pub struct Hpstm {
 }
 
 impl Hpstm {
+    /// Loads the model and checks its signature and the look-ahead against its window.
     pub fn new(config: HpstmConfig) -> Result<Self, HpstmError> {
         if config.lookahead_frames > FULL_LOOKAHEAD {
             return Err(HpstmError::Lookahead {
@@ -300,6 +328,7 @@ impl Hpstm {
         }))
     }
 
+    /// The settings it was built with.
     pub fn config(&self) -> &HpstmConfig {
         &self.config
     }
@@ -676,10 +705,9 @@ fn run_model(
         for position in 0..WINDOW {
             let frame = window * WINDOW + position;
             poses[position] = pose_from(&joints[frame * FRAME_VALUES..(frame + 1) * FRAME_VALUES]);
-            for joint in 0..JOINT_COUNT {
+            for (joint, sigma) in sigmas[position].iter_mut().enumerate() {
                 let start = (frame * JOINT_COUNT + joint) * 9;
-                sigmas[position][joint] =
-                    Matrix3::from_row_slice(&covariances[start..start + 9]).map(f64::from);
+                *sigma = Matrix3::from_row_slice(&covariances[start..start + 9]).map(f64::from);
             }
         }
         each(window, &poses, &sigmas);

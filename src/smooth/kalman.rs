@@ -35,6 +35,7 @@ impl Default for KalmanConfig {
 
 /// The grid `esfp eval --tune kalman` searches.
 pub const TUNING_MEASUREMENT_SIGMAS_M: &[f64] = &[0.02, 0.04, 0.08];
+/// The acceleration σ of the same grid (process noise, m/frame²).
 pub const TUNING_ACCELERATION_SIGMAS: &[f64] = &[0.001, 0.002, 0.004, 0.008, 0.016];
 
 /// The constant-velocity Kalman filter or RTS smoother.
@@ -49,8 +50,12 @@ pub struct Kalman {
     started: bool,
     next: u64,
     /// Offline only: filtered and predicted states and covariances of every frame.
-    history: Vec<(Vec<Vector2<f64>>, Matrix2<f64>, Matrix2<f64>)>,
+    history: Vec<FilterStep>,
 }
+
+/// One frame of the forward pass, kept for the RTS backward pass: the filtered state per coordinate, its
+/// covariance, and the predicted covariance.
+type FilterStep = (Vec<Vector2<f64>>, Matrix2<f64>, Matrix2<f64>);
 
 impl Kalman {
     /// The causal forward filter: emits x(t | frames ≤ t) at once.

@@ -21,6 +21,7 @@ use crate::skeleton::{JOINT_COUNT, Pose};
 pub struct SmoothedFrame {
     /// Index of the input frame this estimates, counted from 0 per stream.
     pub index: u64,
+    /// The smoothed joints, in the frame and units of the input (metres).
     pub pose: Pose,
     /// Per-joint position covariance (m²), when the method provides one.
     pub covariance: Option<Box<[Matrix3<f64>; JOINT_COUNT]>>,
@@ -28,6 +29,8 @@ pub struct SmoothedFrame {
 
 /// A streaming smoother.
 pub trait Smoother: Send {
+    /// The method with its full setting, e.g. `savgol(window 31, order 2)`: what a report prints beside its
+    /// numbers.
     fn name(&self) -> String;
     /// Future frames needed before frame t is output; [`WHOLE_STREAM`] for offline methods.
     fn lookahead_frames(&self) -> usize;
@@ -46,11 +49,20 @@ pub const WHOLE_STREAM: usize = usize::MAX;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SmoothError {
+    /// The name is not in [`METHODS`].
     #[error("unknown smoothing method `{name}`; known: {known}")]
-    UnknownMethod { name: String, known: String },
+    UnknownMethod {
+        /// The name as given.
+        name: String,
+        /// [`METHODS`], comma-separated.
+        known: String,
+    },
+    /// A learned method whose model cannot be loaded (not installed, or not an HPSTM export).
     #[error("smoothing method `{name}`: {source}")]
     Learned {
+        /// The method's name.
         name: String,
+        /// Why its model is not usable.
         source: hpstm::HpstmError,
     },
 }

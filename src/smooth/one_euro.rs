@@ -12,9 +12,13 @@ use crate::skeleton::{JOINT_COUNT, Pose};
 /// One-Euro settings.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct OneEuroConfig {
+    /// The stream's frame rate, frames/s (the filter's time step is its inverse).
     pub fps: f64,
+    /// Cutoff of the position filter at rest, Hz: lower is smoother and lags more.
     pub min_cutoff_hz: f64,
+    /// Speed coefficient: the cutoff grows by β·|speed| (m/s), so fast motion lags less.
     pub beta: f64,
+    /// Cutoff of the filter on the speed estimate, Hz.
     pub derivative_cutoff_hz: f64,
 }
 
@@ -31,10 +35,12 @@ impl Default for OneEuroConfig {
 
 /// Chosen on the validation split (see the module docs).
 pub const TUNED_MIN_CUTOFF_HZ: f64 = 0.3;
+/// β chosen with [`TUNED_MIN_CUTOFF_HZ`] on the validation split.
 pub const TUNED_BETA: f64 = 3.0;
 
 /// The grid the tuning searches: min_cutoff (Hz) × β.
 pub const TUNING_MIN_CUTOFFS_HZ: &[f64] = &[0.1, 0.3, 0.5, 1.0, 1.5, 2.0, 3.0];
+/// The β values of the same grid.
 pub const TUNING_BETAS: &[f64] = &[0.0, 0.1, 0.3, 0.7, 1.5, 3.0, 5.0, 10.0, 20.0, 40.0];
 
 /// The streaming One-Euro filter.
@@ -50,6 +56,7 @@ fn smoothing_factor(cutoff_hz: f64, fps: f64) -> f64 {
 }
 
 impl OneEuro {
+    /// A filter with no state yet: the first frame passes through unchanged.
     pub fn new(config: OneEuroConfig) -> Self {
         OneEuro {
             config,

@@ -25,9 +25,13 @@ const COORDINATES: usize = JOINT_COUNT * 3;
 /// Particle-filter settings (metres, per frame).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct ParticleConfig {
+    /// Particles per filter (per body, or per joint with the per-joint layout).
     pub particles: usize,
+    /// Process noise on every position coordinate, m per frame.
     pub position_sigma_m: f64,
+    /// Process noise on every velocity coordinate, m/frame per frame.
     pub velocity_sigma_m: f64,
+    /// Measurement noise of the likelihood per coordinate, m.
     pub measurement_sigma_m: f64,
     /// Resample when the effective sample size falls below this fraction of the particle count.
     pub resample_below: f64,
@@ -166,6 +170,7 @@ impl Cloud {
 }
 
 impl ParticleFilter {
+    /// A filter whose random draws come from `seed` (the same seed gives the same output).
     pub fn new(config: ParticleConfig, seed: u64) -> Self {
         let config = ParticleConfig {
             particles: config.particles.max(1),

@@ -59,8 +59,9 @@ pub fn centre_weights(half: usize, order: usize) -> Vec<f64> {
 }
 
 impl SavitzkyGolay {
+    /// A filter of `config`'s window and order; an even window is widened by one frame to centre it.
     pub fn new(config: SavGolConfig) -> Self {
-        let window = if config.window % 2 == 0 {
+        let window = if config.window.is_multiple_of(2) {
             config.window + 1
         } else {
             config.window.max(1)

@@ -345,12 +345,11 @@ fn romp_backend_loads_and_decodes_a_model_of_the_expected_signature() {
         "root {root:?}"
     );
     let px = pose.joints_in_image_px.unwrap();
-    for j in 0..24 {
-        let p = k.project(&pose.joints_in_camera[j]);
+    for (j, (joint, pixel)) in pose.joints_in_camera.iter().zip(&px).enumerate() {
+        let p = k.project(joint);
         assert!(
-            (p[0] - px[j][0]).hypot(p[1] - px[j][1]) < 3.0,
-            "joint {j}: {p:?} vs {:?}",
-            px[j]
+            (p[0] - pixel[0]).hypot(p[1] - pixel[1]) < 3.0,
+            "joint {j}: {p:?} vs {pixel:?}"
         );
     }
 

@@ -10,6 +10,8 @@
 //! `pose_rect_from_landmarks` to 0.02 px over the whole reference video (the bounding-box scale, ~4× smaller for
 //! the vertical pair, leaves ~17 px of ROI error and ~20 mm of world-landmark difference).
 
+use std::cmp::Ordering;
+
 /// min_cutoff 0.01, beta 10, derivate_cutoff 1 (BLAZEPOSE.md §5, from the wheel's graph).
 const MIN_CUTOFF: f64 = 0.01;
 const BETA: f64 = 10.0;
@@ -80,6 +82,7 @@ impl<const N: usize> Default for AuxFilter<N> {
 }
 
 impl<const N: usize> AuxFilter<N> {
+    /// Forgets every past sample: the next one passes unfiltered (a new track after the person was lost).
     pub fn reset(&mut self) {
         *self = Self::default();
     }
@@ -94,7 +97,7 @@ impl<const N: usize> AuxFilter<N> {
         height: u32,
     ) -> [[f64; 3]; N] {
         if let Some(last) = self.last_time_s {
-            if !(time_s > last) {
+            if time_s.partial_cmp(&last).is_none_or(Ordering::is_le) {
                 // MediaPipe returns the input unchanged for a non-increasing timestamp.
                 return points;
             }
@@ -107,7 +110,7 @@ impl<const N: usize> AuxFilter<N> {
             (Some(a), Some(b)) => 2.0 * (b[0] - a[0]).hypot(b[1] - a[1]),
             _ => 0.0,
         };
-        if !(object_scale >= MIN_OBJECT_SCALE) {
+        if object_scale.is_nan() || object_scale < MIN_OBJECT_SCALE {
             return points;
         }
         let value_scale = 1.0 / object_scale;

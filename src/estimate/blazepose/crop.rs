@@ -10,10 +10,15 @@ use crate::estimate::source::Frame;
 /// radians, clockwise on screen (MediaPipe's `NormalizedRect`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Roi {
+    /// Centre, as a fraction of the image width from the left edge.
     pub x_center: f64,
+    /// Centre, as a fraction of the image height from the top edge.
     pub y_center: f64,
+    /// Width as a fraction of the image width (before rotation).
     pub width: f64,
+    /// Height as a fraction of the image height (before rotation).
     pub height: f64,
+    /// Rotation about the centre, radians, clockwise on screen.
     pub rotation: f64,
 }
 
@@ -72,8 +77,11 @@ pub enum Border {
 /// The affine map from tensor pixel (u, v) to source pixel (x, y): `(x, y) = origin + u·du + v·dv`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TensorToImage {
+    /// Source pixel (x, y) of tensor pixel (0, 0).
     pub origin: [f64; 2],
+    /// Source-pixel step of one tensor column (u + 1).
     pub du: [f64; 2],
+    /// Source-pixel step of one tensor row (v + 1).
     pub dv: [f64; 2],
 }
 

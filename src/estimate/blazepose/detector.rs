@@ -2,11 +2,13 @@
 //! decoding, weighted non-maximum suppression and letterbox removal (BLAZEPOSE.md §1).
 
 use ort::session::Session;
+use std::cmp::Ordering;
 
 use super::BlazePoseError;
 use super::crop::{Border, TensorToImage, sample_into};
 use crate::estimate::source::Frame;
 
+/// Side of the detector's square input tensor, pixels (the letterboxed frame).
 pub const DETECTOR_INPUT_SIZE: usize = 224;
 const ANCHOR_COUNT: usize = 2254;
 const REGRESSORS_PER_ANCHOR: usize = 12;
@@ -21,6 +23,7 @@ const LOGIT_CLAMP: f32 = 100.0;
 /// One person candidate in normalized image coordinates (letterbox removed).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
+    /// Sigmoid of the network's logit, 0..1 (after weighted NMS, the best member's).
     pub score: f32,
     /// Face box: x_min, y_min, x_max, y_max.
     pub face_box: [f32; 4],
@@ -84,14 +87,14 @@ pub fn decode(
         .zip(anchors)
     {
         let score = sigmoid(logit);
-        if !(score >= min_score) {
+        if score.partial_cmp(&min_score).is_none_or(Ordering::is_lt) {
             continue;
         }
         let xc = row[0] / size + anchor[0];
         let yc = row[1] / size + anchor[1];
         let w = row[2] / size;
         let h = row[3] / size;
-        if !(w >= 0.0 && h >= 0.0) || !xc.is_finite() || !yc.is_finite() {
+        if !(w >= 0.0 && h >= 0.0 && xc.is_finite() && yc.is_finite()) {
             continue;
         }
         let mut keypoints = [[0.0; 2]; 4];
@@ -194,6 +197,7 @@ pub struct PoseDetector {
 }
 
 impl PoseDetector {
+    /// Wraps a loaded `pose_detection.onnx` session; candidates scoring below `min_score` are dropped.
     pub fn new(session: Session, min_score: f32) -> Self {
         Self {
             session,

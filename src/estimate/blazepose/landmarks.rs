@@ -8,9 +8,11 @@ use super::BlazePoseError;
 use super::crop::{Border, Roi, TensorToImage, sample_into};
 use crate::estimate::source::Frame;
 
+/// Side of the landmark network's square input tensor, pixels (the rotated ROI crop).
 pub const LANDMARK_INPUT_SIZE: usize = 256;
 /// 33 body landmarks + 2 auxiliary (ROI tracking) + 4 unused.
 pub const MODEL_LANDMARKS: usize = 39;
+/// The BlazePose body landmarks the estimate uses (the first 33 of [`MODEL_LANDMARKS`]).
 pub const BODY_LANDMARKS: usize = 33;
 /// Auxiliary landmark that becomes the next frame's ROI centre.
 pub const AUX_CENTRE: usize = 33;
@@ -106,6 +108,7 @@ pub struct LandmarkModel {
 }
 
 impl LandmarkModel {
+    /// Wraps a loaded `pose_landmark_full.onnx` session and allocates its input buffer once.
     pub fn new(session: Session) -> Self {
         Self {
             session,

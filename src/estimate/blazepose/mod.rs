@@ -35,22 +35,33 @@ const RIGHT_HIP: usize = 24;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum BlazePoseError {
+    /// ONNX Runtime or a model file is not installed where [`crate::native`] looks.
     #[error(transparent)]
     Native(#[from] crate::native::NativeError),
+    /// A model file exists but ONNX Runtime cannot load it (damaged, or not the converted BlazePose model).
     #[error("{}: cannot load the ONNX model: {message}", path.display())]
     LoadModel {
+        /// The `.onnx` file.
         path: std::path::PathBuf,
+        /// ONNX Runtime's message.
         message: String,
     },
+    /// Inference itself failed.
     #[error("ONNX Runtime failed: {0}")]
     Runtime(#[from] ort::Error),
+    /// A network's output tensor has another size than the converted model's: a different model file.
     #[error("{model}: output {output} has {found} values, expected {expected}")]
     OutputShape {
+        /// `detector` or `landmarks`.
         model: &'static str,
+        /// The output tensor's name.
         output: &'static str,
+        /// Values the converted model gives.
         expected: usize,
+        /// Values this model gave.
         found: usize,
     },
+    /// A broken invariant of this module (a bug, never the input's fault).
     #[error("internal error: {0}")]
     Internal(&'static str),
 }
@@ -120,6 +131,8 @@ impl BlazePose {
         Self::from_files(&detector_path, &landmark_path, config)
     }
 
+    /// Loads the detector and landmark models from the given `.onnx` files (the converted
+    /// `pose_detection.onnx` and `pose_landmark_full.onnx`).
     pub fn from_files(
         detector_path: &Path,
         landmark_path: &Path,
