@@ -173,7 +173,7 @@ pub const REST_DIRECTIONS: [[f64; 3]; JOINT_COUNT] = [
 
 /// Joint positions from a root position, one rotation per joint relative to its parent's, and bone lengths.
 ///
-/// global[j] = global[parent]·local[j], visited root-outward; p[j] = p[parent] + global[parent]·rest_dir[j]·len.
+/// `global[j] = global[parent]·local[j]`, visited root-outward; `p[j] = p[parent] + global[parent]·rest_dir[j]·len`.
 /// `bone_lengths[b]` is the bone ending at joint `b + 1`, as in [`bones`].
 pub fn forward_kinematics(
     root_in_body: Vector3<f64>,
@@ -188,7 +188,7 @@ pub fn forward_kinematics(
 }
 
 /// [`forward_kinematics`] on any rest skeleton: `rest_offsets[j]` is joint j's offset from its parent in the rest
-/// pose (the root's entry is unused). p[j] = p[parent] + global[parent]·rest_offsets[j].
+/// pose (the root's entry is unused). `p[j] = p[parent] + global[parent]·rest_offsets[j]`.
 pub fn forward_kinematics_from_offsets(
     root_in_body: Vector3<f64>,
     local_rotations: &[UnitQuaternion<f64>; JOINT_COUNT],

@@ -7,10 +7,10 @@
 //!
 //! | name | shape | meaning |
 //! | --- | --- | --- |
-//! | input `image` | f32 [1,512,512,3] | RGB, px/255, picture letterboxed into the square (centred, zero bars) |
-//! | output `center_map` | f32 [1,1,64,64] | body-centre confidence in [0, 1] |
-//! | output `joints_map` | f32 [1,72,64,64] | per cell: 24 SMPL joints × (x, y, z), metres, pelvis-relative, camera axes |
-//! | output `cam_map` | f32 [1,3,64,64] | per cell: weak-perspective camera (s, tx, ty): `x_n = s·X + tx` on the [-1, 1] input square |
+//! | input `image` | f32 `[1,512,512,3]` | RGB, px/255, picture letterboxed into the square (centred, zero bars) |
+//! | output `center_map` | f32 `[1,1,64,64]` | body-centre confidence in [0, 1] |
+//! | output `joints_map` | f32 `[1,72,64,64]` | per cell: 24 SMPL joints × (x, y, z), metres, pelvis-relative, camera axes |
+//! | output `cam_map` | f32 `[1,3,64,64]` | per cell: weak-perspective camera (s, tx, ty): `x_n = s·X + tx` on the [-1, 1] input square |
 //!
 //! Decoding: the cell with the highest centre confidence is the person (none if below [`RompConfig::min_center`]);
 //! its joints are projected with its weak-perspective camera into the picture, and the root translation in the

@@ -1,6 +1,7 @@
 //! Motion clips: 24 SMPL joints per frame in metres, in the body frame, at a known frame rate; BVH loading for the
-//! three rigs of the shared data ([`rigs`]) and for any other humanoid rig by name aliases and the hierarchy
-//! ([`humanoid`]: cgspeed and ASF-converted CMU, Mixamo, SMPL-named, ...), and the dataset splits ([`dataset`]).
+//! three rigs of the shared data ([`Rig`], with their joint maps in the private `rigs`) and for any other humanoid
+//! rig by name aliases and the hierarchy (the private `humanoid`: cgspeed and ASF-converted CMU, Mixamo,
+//! SMPL-named, ...), and the dataset splits ([`dataset`]).
 //!
 //! Body frame: x forward, y left (the performer's left), z up, right-handed, metres. A loaded clip is turned about
 //! z and shifted so that at its first frame the pelvis is above the origin and the performer faces +x (forward =
@@ -8,9 +9,9 @@
 
 pub mod bvh;
 pub mod dataset;
-pub mod humanoid;
+mod humanoid;
 pub mod procedural;
-pub mod rigs;
+mod rigs;
 
 use std::path::{Path, PathBuf};
 
@@ -44,7 +45,7 @@ pub enum MotionError {
         /// What was expected there.
         message: String,
     },
-    /// A well-formed BVH whose joint names match none of the rigs in [`rigs`] nor the name-based mapping.
+    /// A well-formed BVH whose joint names match none of the rigs of [`Rig`] nor the name-based mapping.
     #[error("{}: the joints match none of the known rigs (Bandai Namco, CC_Base, raw CMU); first joints: {first_joints}", file.display())]
     UnknownRig {
         /// The BVH file.

@@ -28,6 +28,31 @@ pub struct SmoothedFrame {
 }
 
 /// A streaming smoother.
+///
+/// # Example
+///
+/// A smoother from the registry, fed a noisy clip frame by frame; every frame comes back once, in order, and
+/// closer to the clean motion than the input was:
+///
+/// ```
+/// use esfp::metrics::evaluate;
+/// use esfp::noise::Profile;
+/// use esfp::skeleton::Pose;
+/// use esfp::smooth::{Smoother, by_name};
+///
+/// let clip = esfp::motion::procedural::demo_clip();
+/// let noisy = Profile::Complex.corrupt(&clip.frames, 7);
+/// let mut smoother: Box<dyn Smoother> = by_name("savgol", 0)?;
+/// let mut out = Vec::new();
+/// for pose in &noisy {
+///     smoother.push(pose, &mut out); // appends the frames whose look-ahead has arrived
+/// }
+/// smoother.flush(&mut out);
+/// assert!(out.iter().enumerate().all(|(i, frame)| frame.index == i as u64));
+/// let smoothed: Vec<Pose> = out.iter().map(|frame| frame.pose).collect();
+/// assert!(evaluate(&smoothed, &clip.frames).mpjpe < evaluate(&noisy, &clip.frames).mpjpe);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub trait Smoother: Send {
     /// The method with its full setting, e.g. `savgol(window 31, order 2)`: what a report prints beside its
     /// numbers.

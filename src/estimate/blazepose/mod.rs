@@ -14,7 +14,7 @@
 
 pub mod aux_filter;
 pub mod crop;
-pub mod detector;
+mod detector;
 pub mod landmarks;
 
 use std::path::Path;
