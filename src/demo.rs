@@ -17,7 +17,9 @@ use crate::noise::{Profile, corrupt};
 use crate::pipeline::source::{FollowError, follow_in_twin};
 use crate::pipeline::stream::{Hooks, MotionSource, StreamFrame};
 use crate::pipeline::{HumanFrame, Motion, RunConfig, RunSummary, TickReport};
-use crate::record::{RecordEvent, Recorder};
+use crate::record::{
+    RecordError, RecordEvent, Recorder, RecorderSettings, SkeletonSource, finish_run,
+};
 use crate::skeleton::Pose;
 use crate::smooth::{SmoothError, Smoother, by_name};
 
@@ -73,6 +75,17 @@ pub enum DemoError {
     /// The streaming run itself failed (command log, twin).
     #[error(transparent)]
     Follow(#[from] FollowError),
+    /// The output folder or the JSON summary could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        /// The folder or file.
+        path: PathBuf,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
+    /// The rerun recording or its report could not be written.
+    #[error(transparent)]
+    Record(#[from] RecordError),
 }
 
 /// The configured smoother, or for `auto` the first of [`PREFERRED_SMOOTHERS`] that can be built.
@@ -90,6 +103,63 @@ pub fn pick_smoother(name: &str, seed: u64) -> Result<(String, Box<dyn Smoother>
         .ok_or_else(|| DemoError::NoSmoother {
             tried: PREFERRED_SMOOTHERS.iter().map(|s| s.to_string()).collect(),
         })
+}
+
+/// What [`run_demo_in`] wrote.
+#[derive(Debug, Clone)]
+pub struct DemoOutput {
+    /// What the demo did (also written as `demo.json`).
+    pub report: DemoReport,
+    /// The JSON summary, `<dir>/demo.json`.
+    pub json_path: PathBuf,
+    /// The rerun recording `<dir>/demo.rrd` and its report folder's page, when recording.
+    pub recording: Option<(PathBuf, PathBuf)>,
+}
+
+/// `esfp demo`: runs the demo into `dir` (created if missing): the command log `demo.gcode`, the summary
+/// `demo.json` and, when `record`, the rerun recording `demo.rrd` with its report folder.
+pub fn run_demo_in(
+    config: &Config,
+    dir: &Path,
+    max_frames: Option<usize>,
+    record: bool,
+) -> Result<DemoOutput, DemoError> {
+    let write_error = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| DemoError::Write { path, source }
+    };
+    std::fs::create_dir_all(dir).map_err(write_error(dir))?;
+    let log_path = dir.join("demo.gcode");
+    let json_path = dir.join("demo.json");
+    let recorder = if record {
+        let settings = RecorderSettings {
+            tick_skeleton: SkeletonSource::Smoothed,
+            name: "esfp demo".to_string(),
+            ..RecorderSettings::default()
+        };
+        Some(Recorder::create(&dir.join("demo.rrd"), settings)?)
+    } else {
+        None
+    };
+    let report = run_demo(config, max_frames, &log_path, recorder.as_ref())?;
+    // The report holds strings and numbers only, which JSON always encodes.
+    let text = serde_json::to_string_pretty(&report).unwrap_or_default();
+    crate::files::write_atomically(&json_path, format!("{text}\n").as_bytes())
+        .map_err(write_error(&json_path))?;
+    let recording = match recorder {
+        Some(recorder) => {
+            let path = recorder.path().to_path_buf();
+            let summary = serde_json::to_value(&report.run).unwrap_or_default();
+            let (_, report_path) = finish_run(recorder, "esfp demo", &summary)?;
+            report_path.map(|report_path| (path, report_path))
+        }
+        None => None,
+    };
+    Ok(DemoOutput {
+        report,
+        json_path,
+        recording,
+    })
 }
 
 /// Runs the demo on the first `max_frames` frames of the clip (all when `None`), writing the command log to

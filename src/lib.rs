@@ -26,6 +26,7 @@ pub mod motion;
 pub mod native;
 pub mod noise;
 pub mod pipeline;
+pub mod progress;
 pub mod record;
 pub mod retarget;
 pub mod skeleton;

@@ -16,6 +16,10 @@
 //! Means over several clips are frame-weighted: [`MetricSums`] adds per-clip sums and counts, and the clip-level
 //! BoneStdDev is weighted by the clip's frame count.
 
+pub mod benchmark;
+pub mod chart;
+pub mod throughput;
+
 use crate::skeleton::{BONE_COUNT, JOINT_COUNT, Pose, bone_lengths, joint, rigidly_aligned};
 
 /// Metric means, in metres (accelerations per frame², jerk per frame³).

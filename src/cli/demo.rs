@@ -1,15 +1,15 @@
-//! `esfp demo`: the built-in motion, corrupted like a monocular estimate, smoothed and followed by the arm in the
-//! twin; writes the command log and a JSON summary under `recordings/` and prints a short summary.
+//! `esfp demo`: [`esfp::demo::run_demo_in`] — the built-in motion, corrupted like a monocular estimate, smoothed and
+//! followed by the arm in the twin — then a short summary printed.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::Args;
 use esfp::arm::session::EndReason;
 use esfp::config::Config;
-use esfp::demo::run_demo;
-use esfp::record::{Recorder, RecorderSettings, SkeletonSource};
+use esfp::demo::run_demo_in;
 
+/// The arguments of `esfp demo`.
 #[derive(Debug, Args)]
 pub struct DemoArgs {
     /// A configuration file (see `esfp config default`); every key optional.
@@ -26,42 +26,12 @@ pub struct DemoArgs {
     pub no_record: bool,
 }
 
+/// Runs `esfp demo`.
 pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     let config = Config::load(args.config.as_deref())?;
-    let dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| config.record.dir.clone());
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let log_path = dir.join("demo.gcode");
-    let json_path = dir.join("demo.json");
-    let recorder = if args.no_record {
-        None
-    } else {
-        let settings = RecorderSettings {
-            tick_skeleton: SkeletonSource::Smoothed,
-            name: "esfp demo".to_string(),
-            ..RecorderSettings::default()
-        };
-        Some(Recorder::create(&dir.join("demo.rrd"), settings)?)
-    };
-    let report = run_demo(&config, args.frames, &log_path, recorder.as_ref())?;
-    let text = serde_json::to_string_pretty(&report)?;
-    std::fs::write(&json_path, format!("{text}\n"))
-        .with_context(|| format!("cannot write {}", json_path.display()))?;
-    let recording = match recorder {
-        Some(recorder) => {
-            let path = recorder.path().to_path_buf();
-            let (_, report_path) = esfp::record::finish_run(
-                recorder,
-                "esfp demo",
-                &serde_json::to_value(&report.run)?,
-            )?;
-            report_path.map(|report_path| (path, report_path))
-        }
-        None => None,
-    };
-    let run = &report.run;
+    let dir = args.out.unwrap_or_else(|| config.record.dir.clone());
+    let output = run_demo_in(&config, &dir, args.frames, !args.no_record)?;
+    let (report, run) = (&output.report, &output.report.run);
     println!(
         "esfp demo: {} ({} frames at 30 fps)",
         report.clip, report.frames
@@ -88,13 +58,12 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         "  {:.0} frames/s through the streaming pipeline (smoothing, mapping, twin) and the check ({:.1} s)",
         report.pipeline_fps, report.wall_s
     );
+    let log = report.command_log.display();
     println!(
-        "  wrote {} (replay: esfp twin replay {}) and {}",
-        log_path.display(),
-        log_path.display(),
-        json_path.display()
+        "  wrote {log} (replay: esfp twin replay {log}) and {}",
+        output.json_path.display()
     );
-    if let Some((recording, report_path)) = &recording {
+    if let Some((recording, report_path)) = &output.recording {
         println!(
             "  recording {} (rerun {}), report {}",
             recording.display(),

@@ -6,7 +6,6 @@
 //! 2 for command-line usage errors (clap). A truncated video yields the frames that could be decoded and a warning.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
@@ -15,8 +14,7 @@ use esfp::estimate::joints_file::{JointsMeta, JointsWriter};
 use esfp::estimate::lifting::{CameraModel, DEFAULT_HORIZONTAL_FOV_DEG, Intrinsics};
 use esfp::estimate::romp::{RompConfig, RompModel};
 use esfp::estimate::source::{FrameSource, ImageFolderSource, Prefetch, VideoSource, open_camera};
-use esfp::estimate::{BlazePoseModel, Estimator, FrameEstimator, FrameModel};
-use serde::Serialize;
+use esfp::estimate::{BlazePoseModel, FrameEstimator, FrameModel, write_estimates};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Backend {
@@ -70,16 +68,6 @@ pub struct EstimateArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-}
-
-/// The `--json` summary.
-#[derive(Debug, Serialize)]
-pub struct Summary {
-    pub frames: u64,
-    pub frames_with_pose: u64,
-    /// Frames processed per second of wall time (decoding included).
-    pub fps: f64,
-    pub detector_calls: u64,
 }
 
 fn camera_model(args: &EstimateArgs) -> anyhow::Result<CameraModel> {
@@ -159,50 +147,13 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         source: Some(source_name.clone()),
     };
     let mut estimator = FrameEstimator::new(source, model);
-    let mut writer = JointsWriter::create(&args.out, &meta)
+    let writer = JointsWriter::create(&args.out, &meta)
         .with_context(|| super::exit::OutputPath(args.out.clone()))?;
-
-    let progress = if args.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let bar = match announced_frames {
-            Some(n) => indicatif::ProgressBar::new(args.max_frames.map_or(n, |m| m.min(n))),
-            None => indicatif::ProgressBar::new_spinner(),
-        };
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{spinner} {pos}/{len} frames [{elapsed_precise}] {per_sec} {msg}",
-        ) {
-            bar.set_style(style);
-        }
-        bar
-    };
-    let start = Instant::now();
-    while args.max_frames.is_none_or(|m| estimator.stats().frames < m) {
-        let Some(frame) = estimator
-            .next_estimate()
-            .with_context(|| format!("estimating poses in {source_name}"))?
-        else {
-            break;
-        };
-        writer.write_frame(&frame)?;
-        progress.inc(1);
-    }
-    let elapsed_s = start.elapsed().as_secs_f64();
-    progress.finish_and_clear();
-    writer.finish()?;
-
-    let stats = estimator.stats();
-    let summary = Summary {
-        frames: stats.frames,
-        frames_with_pose: stats.frames_with_pose,
-        fps: if elapsed_s > 0.0 {
-            stats.frames as f64 / elapsed_s
-        } else {
-            0.0
-        },
-        detector_calls: stats.detector_calls,
-    };
-    if stats.frames == 0 {
+    let length = announced_frames.map(|n| args.max_frames.map_or(n, |m| m.min(n)));
+    let progress = esfp::progress::frames(length, !args.quiet);
+    let summary = write_estimates(&mut estimator, writer, args.max_frames, &progress)
+        .with_context(|| format!("estimating poses in {source_name}"))?;
+    if summary.frames == 0 {
         let _ = std::fs::remove_file(&args.out);
         return Err(super::exit::Classified::new(
             super::exit::Exit::Input,
@@ -212,11 +163,11 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     }
     if let Some(announced) = announced_frames
         && args.max_frames.is_none()
-        && stats.frames < announced
+        && summary.frames < announced
     {
         eprintln!(
             "esfp: warning: {source_name} announces {announced} frames but only {} could be decoded (truncated or damaged file?)",
-            stats.frames
+            summary.frames
         );
     }
     let text = serde_json::to_string(&summary)?;

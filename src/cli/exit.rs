@@ -121,6 +121,20 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
                 _ => Exit::Input,
             };
         }
+        // The library's transparent variants hide their inner error from the chain, so they are judged here.
+        if let Some(benchmark) = cause.downcast_ref::<esfp::metrics::benchmark::BenchmarkError>() {
+            use esfp::metrics::benchmark::BenchmarkError as B;
+            return match benchmark {
+                B::MethodOutput { .. } | B::ThreadPanicked => Exit::Failure,
+                _ => Exit::Input,
+            };
+        }
+        if let Some(export) = cause.downcast_ref::<esfp::motion::export::ExportError>() {
+            return match export {
+                esfp::motion::export::ExportError::Write { .. } => Exit::Output,
+                _ => Exit::Input,
+            };
+        }
         if let Some(twin) = cause.downcast_ref::<esfp::twin::TwinError>() {
             return match twin {
                 esfp::twin::TwinError::Read { .. }

@@ -160,6 +160,52 @@ impl<S: FrameSource, M: FrameModel> Estimator for FrameEstimator<S, M> {
     }
 }
 
+/// What [`write_estimates`] did (the `--json` summary of `esfp estimate`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EstimateSummary {
+    /// Frames estimated.
+    pub frames: u64,
+    /// Of those, the frames with a person.
+    pub frames_with_pose: u64,
+    /// Frames processed per second of wall time (decoding included).
+    pub fps: f64,
+    /// How often the person detector ran.
+    pub detector_calls: u64,
+}
+
+/// Estimates every frame of `estimator` (at most `max_frames`) into `writer`, one line per frame (frames without a
+/// person as explicit no-pose frames), advancing `progress` per frame; finishes the file. Frames counted are the
+/// estimator's own, so a source that ends early yields what it decoded.
+pub fn write_estimates(
+    estimator: &mut dyn Estimator,
+    mut writer: joints_file::JointsWriter,
+    max_frames: Option<u64>,
+    progress: &indicatif::ProgressBar,
+) -> Result<EstimateSummary, EstimateError> {
+    let start = std::time::Instant::now();
+    while max_frames.is_none_or(|m| estimator.stats().frames < m) {
+        let Some(frame) = estimator.next_estimate()? else {
+            break;
+        };
+        writer.write_frame(&frame)?;
+        progress.inc(1);
+    }
+    let elapsed_s = start.elapsed().as_secs_f64();
+    progress.finish_and_clear();
+    writer.finish()?;
+    let stats = estimator.stats();
+    Ok(EstimateSummary {
+        frames: stats.frames,
+        frames_with_pose: stats.frames_with_pose,
+        fps: if elapsed_s > 0.0 {
+            stats.frames as f64 / elapsed_s
+        } else {
+            0.0
+        },
+        detector_calls: stats.detector_calls,
+    })
+}
+
 /// BlazePose → SMPL-24 → camera frame, as one per-frame model.
 pub struct BlazePoseModel {
     /// Detector + landmarks with their ROI tracking state.

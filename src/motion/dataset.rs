@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use super::MotionError;
+use super::{Clip, MotionError};
 
 /// A dataset split.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -159,6 +159,47 @@ pub fn split_files(split: Split) -> Result<Vec<PathBuf>, MotionError> {
         )?)?);
     }
     Ok(files)
+}
+
+/// Loads the clips of `paths` (BVH files or folders, any known rig) or, when `paths` is empty, of `split`, cut to
+/// `max_frames` frames in total (clips in order, the last one cut); a progress bar on stderr when `show_progress`.
+/// The first bad file stops the loading with its name and line.
+pub fn load_clips(
+    paths: &[PathBuf],
+    split: Split,
+    max_frames: Option<usize>,
+    show_progress: bool,
+) -> Result<Vec<Clip>, MotionError> {
+    let files = if paths.is_empty() {
+        split_files(split)?
+    } else {
+        let mut files = Vec::new();
+        for path in paths {
+            let found = super::bvh_files(path)?;
+            if found.is_empty() {
+                return Err(MotionError::NoBvhFiles { path: path.clone() });
+            }
+            files.extend(found);
+        }
+        files
+    };
+    let mut clips = Vec::new();
+    let mut total = 0;
+    let bar = crate::progress::bar(files.len() as u64, "loading", show_progress);
+    for file in &files {
+        if max_frames.is_some_and(|limit| total >= limit) {
+            break;
+        }
+        let mut clip = super::load_bvh(file)?;
+        if let Some(limit) = max_frames {
+            clip.truncate(limit - total);
+        }
+        total += clip.frames.len();
+        clips.push(clip);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(clips)
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@
 
 pub mod bvh;
 pub mod dataset;
+pub mod export;
 mod humanoid;
 pub mod procedural;
 mod rigs;
@@ -86,6 +87,12 @@ pub enum MotionError {
         archive: PathBuf,
         /// What `tar` said.
         message: String,
+    },
+    /// A folder given as motion that holds no `.bvh` file.
+    #[error("{} holds no .bvh files", path.display())]
+    NoBvhFiles {
+        /// The folder.
+        path: PathBuf,
     },
     /// A file or folder of `../shared/data` that a split needs is absent.
     #[error("{} is missing: the shared motion data is not where it should be", path.display())]
