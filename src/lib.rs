@@ -19,7 +19,6 @@ pub mod demo;
 pub mod estimate;
 pub mod files;
 pub mod filter;
-pub mod fuzz;
 pub mod interrupt;
 pub mod metrics;
 pub mod motion;

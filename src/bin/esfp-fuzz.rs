@@ -1,10 +1,16 @@
-//! `esfp-fuzz [TARGET|all] [--count N]`: runs the fuzz targets of `esfp::fuzz` and reports inputs, time and
-//! failures (the failing inputs are written under `--failures`). `scripts/fuzz` builds and runs it in release.
+//! `esfp-fuzz [TARGET|all] [--count N]`: runs the structure-aware fuzz targets of `fuzz/structured` and reports
+//! inputs, time and failures (the failing inputs are written under `--failures`). `scripts/fuzz` builds and runs it
+//! in release.
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use esfp::fuzz::{FuzzConfig, TARGETS, run, target};
+// Shared with the integration tests, which use what this runner does not.
+#[path = "../../fuzz/structured/mod.rs"]
+#[allow(dead_code)]
+mod fuzz;
+
+use fuzz::{FuzzConfig, TARGETS, run, target};
 
 #[derive(Parser)]
 #[command(

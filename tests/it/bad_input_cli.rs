@@ -1,7 +1,7 @@
 //! Bad-input matrix, the command line: each row runs the real `esfp` binary and checks the exit code
 //! (docs/exit-codes.md), that the message names the problem, that nothing panicked, and that no partial file that
 //! looks complete is left behind.
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
 
@@ -66,17 +66,6 @@ fn demo_joints(path: &Path, seconds: f64, person: bool) {
         },
     )
     .unwrap();
-}
-
-fn no_partial_files(dir: &Path) {
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path: PathBuf = entry.unwrap().path();
-        assert!(
-            !path.to_string_lossy().ends_with(".partial"),
-            "left behind: {}",
-            path.display()
-        );
-    }
 }
 
 #[test]
@@ -203,7 +192,7 @@ fn frames_with_no_person_move_nothing_but_home_and_say_so() {
         moves.iter().all(|l| l.contains("G0 X200 Y0 Z150")),
         "moves other than home: {moves:?}"
     );
-    no_partial_files(dir.path());
+    crate::util::no_partial_files(dir.path());
 }
 
 #[test]
@@ -292,7 +281,7 @@ fn unwritable_outputs_are_named_and_leave_no_partial_file() {
     );
     // The command log of the run itself is complete (renamed into place), and nothing half-written is left.
     assert!(dir.path().join("run.gcode").exists());
-    no_partial_files(dir.path());
+    crate::util::no_partial_files(dir.path());
 }
 
 #[test]
@@ -315,7 +304,7 @@ fn a_missing_serial_port_is_named() {
         line.contains("/dev/esfp-no-such-port") && line.contains("does not exist"),
         "{line}"
     );
-    no_partial_files(dir.path());
+    crate::util::no_partial_files(dir.path());
 }
 
 #[test]
@@ -413,5 +402,5 @@ fn a_port_that_vanishes_mid_run_ends_with_a_clear_message() {
         .count();
     assert!(not_stop <= 2 + 2 * 2, "{after:?}");
     assert!(after.iter().any(|l| l.contains(" M2000")), "{after:?}");
-    no_partial_files(dir.path());
+    crate::util::no_partial_files(dir.path());
 }

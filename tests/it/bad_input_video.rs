@@ -37,17 +37,6 @@ fn estimate(args: &[&str], dir: &Path) -> (i32, String) {
     (output.status.code().unwrap_or(-1), stderr)
 }
 
-fn no_partial_files(dir: &Path) {
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        assert!(
-            !path.to_string_lossy().ends_with(".partial"),
-            "left behind: {}",
-            path.display()
-        );
-    }
-}
-
 #[test]
 fn a_missing_or_empty_video_is_named() {
     if !ready() {
@@ -62,7 +51,7 @@ fn a_missing_or_empty_video_is_named() {
     assert_eq!(code, 3);
     assert!(stderr.contains("empty.mp4"), "{stderr}");
     assert!(!dir.path().join("j.json").exists());
-    no_partial_files(dir.path());
+    crate::util::no_partial_files(dir.path());
 }
 
 #[test]
@@ -87,7 +76,7 @@ fn a_truncated_video_gives_the_frames_that_decode_or_a_clear_refusal() {
         assert!(stderr.contains("cut.mp4"), "{stderr}");
         assert!(!dir.path().join("cut.json").exists());
     }
-    no_partial_files(dir.path());
+    crate::util::no_partial_files(dir.path());
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! A short run of every fuzz target (the long runs are `scripts/fuzz`, a million inputs each): no input may
 //! panic or break a target's invariants, and the mutator must reach beyond the seeds.
-use esfp::fuzz::{FuzzConfig, TARGETS, run};
+use crate::fuzz::{FuzzConfig, TARGETS, run};
 
 #[test]
 fn every_target_survives_a_short_run() {
@@ -70,7 +70,8 @@ fn past_crashes_stay_fixed() {
         let path = entry.unwrap().path();
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         let target_name = name.split('-').next().unwrap();
-        let target = esfp::fuzz::target(target_name).unwrap_or_else(|| panic!("{name}: no target"));
+        let target =
+            crate::fuzz::target(target_name).unwrap_or_else(|| panic!("{name}: no target"));
         let input = std::fs::read(&path).unwrap();
         let outcome = (target.execute)(&input);
         eprintln!("{name}: {outcome}");

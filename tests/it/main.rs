@@ -14,6 +14,11 @@ mod emulator_transcript;
 mod estimate_inputs;
 mod estimate_reference;
 mod fuzz_targets;
+// The structure-aware fuzzer is no part of the library: its sources are compiled in here (and into the
+// `esfp-fuzz` runner), and its own unit tests run with this binary. The runner uses what the tests do not.
+#[path = "../../fuzz/structured/mod.rs"]
+#[allow(dead_code)]
+mod fuzz;
 mod hpstm_card;
 mod hpstm_noise_parity;
 mod hpstm_parity;

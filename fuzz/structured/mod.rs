@@ -1,7 +1,10 @@
-//! Our own coverage-free fuzzer for the parsers that read outside input.
+//! Our own structure-aware fuzzer for the parsers that read outside input; not part of the library. Its sources are
+//! compiled into the two programs that use them: `src/bin/esfp-fuzz.rs` (the runner, `scripts/fuzz`) and the
+//! integration tests (`tests/it/fuzz_targets.rs`), both with `#[path]`, so they reach the library only through its
+//! public paths. The coverage-guided libFuzzer targets of the same parsers are the cargo-fuzz crate beside this
+//! folder (`fuzz/Cargo.toml`, `fuzz/fuzz_targets/`), which needs a nightly toolchain.
 //!
-//! There is no nightly toolchain here, so no cargo-fuzz/libFuzzer instrumentation. Instead each target gets a
-//! structure-aware mutation fuzzer: a corpus seeded from real files, mutations that know about bytes, lines,
+//! Each target gets a mutation fuzzer that works on stable Rust: a corpus seeded from real files, mutations that know about bytes, lines,
 //! tokens and numbers (flips, splices, truncation, NaN/Inf and extreme values, target dictionaries), and a cheap
 //! feedback signal in place of coverage: an input whose *outcome* (the error kind and message shape, or `ok`) was
 //! never seen before joins the corpus. Every input runs under `catch_unwind`; a panic is written to a file with

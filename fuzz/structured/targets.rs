@@ -10,16 +10,16 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 
 use super::{Outcome, shape};
-use crate::arm::command::{ArmCommand, DeviceInfo, Reply};
-use crate::arm::emulator::{Emulator, EmulatorConfig, IdealPlant};
-use crate::arm::kinematics::{EndEffector, JointAngles, Kinematics};
-use crate::arm::session::parse_xyz;
-use crate::arm::stream::{CommandStream, Slot, StreamConfig};
-use crate::estimate::joints_file::{self, JointsFile, JointsMeta};
-use crate::estimate::{EstimatedFrame, PoseEstimate};
-use crate::pipeline::RunConfig;
-use crate::retarget::Retargeter;
-use crate::skeleton::JOINT_COUNT;
+use esfp::arm::command::{ArmCommand, DeviceInfo, Reply};
+use esfp::arm::emulator::{Emulator, EmulatorConfig, IdealPlant};
+use esfp::arm::kinematics::{EndEffector, JointAngles, Kinematics};
+use esfp::arm::session::parse_xyz;
+use esfp::arm::stream::{CommandStream, Slot, StreamConfig};
+use esfp::estimate::joints_file::{self, JointsFile, JointsMeta};
+use esfp::estimate::{EstimatedFrame, PoseEstimate};
+use esfp::pipeline::RunConfig;
+use esfp::retarget::Retargeter;
+use esfp::skeleton::JOINT_COUNT;
 
 /// One fuzz target.
 pub struct Target {
@@ -161,7 +161,7 @@ fn command_lines() -> Vec<String> {
             feedrate_mm_per_min: 1000.0,
         },
         ArmCommand::Joint {
-            joint: crate::arm::command::ArmJoint::Lower,
+            joint: esfp::arm::command::ArmJoint::Lower,
             angle_deg: 60.0,
             feedrate_deg_per_min: 500.0,
         },
@@ -265,6 +265,8 @@ fn reply_kind(reply: &Reply) -> &'static str {
         Reply::Position(_) => "position",
         Reply::Event { .. } => "event",
         Reply::Other(_) => "other",
+        // `Reply` may grow variants; a new one is an outcome of its own kind.
+        _ => "new kind",
     }
 }
 
@@ -446,12 +448,12 @@ fn bvh_seeds() -> Vec<Vec<u8>> {
 fn bvh(input: &[u8]) -> Outcome {
     let text = String::from_utf8_lossy(input);
     let path = Path::new("fuzz.bvh");
-    let parsed = match crate::motion::bvh::Bvh::parse(path, &text) {
+    let parsed = match esfp::motion::bvh::Bvh::parse(path, &text) {
         Ok(parsed) => parsed,
         Err(error) => return shape(&error.to_string()),
     };
     assert!(parsed.frame_time_s > 0.0);
-    match crate::motion::clip_from_bvh(&parsed) {
+    match esfp::motion::clip_from_bvh(&parsed) {
         Ok(clip) => {
             assert!(clip.fps.is_finite() && clip.fps > 0.0);
             format!("ok {} joints", parsed.joints.len().min(200))
@@ -639,13 +641,13 @@ const URDF_WORDS: &[&str] = &[
 
 fn urdf_seeds() -> Vec<Vec<u8>> {
     let mut seeds = committed_seeds("urdf");
-    seeds.extend(std::fs::read(crate::twin::model::default_urdf_path()).ok());
+    seeds.extend(std::fs::read(esfp::twin::model::default_urdf_path()).ok());
     seeds
 }
 
 fn urdf(input: &[u8]) -> Outcome {
     let text = String::from_utf8_lossy(input);
-    match crate::twin::model::parse_urdf(&text, Path::new("fuzz.urdf")) {
+    match esfp::twin::model::parse_urdf(&text, Path::new("fuzz.urdf")) {
         Ok(robot) => format!("ok {} joints", robot.joints.len().min(20)),
         Err(error) => shape(&error.to_string()),
     }
@@ -728,7 +730,7 @@ fn gcode_log_seeds() -> Vec<Vec<u8>> {
         .enumerate()
         .map(|(n, line)| {
             let comment = if n % 3 == 0 { "position" } else { "" };
-            crate::arm::link::log_line(n as f64 / 30.0, line.trim_end(), comment) + "\n"
+            esfp::arm::link::log_line(n as f64 / 30.0, line.trim_end(), comment) + "\n"
         })
         .collect();
     seeds.push(log.into_bytes());
@@ -738,7 +740,7 @@ fn gcode_log_seeds() -> Vec<Vec<u8>> {
 /// Parses a log, then plays its lines into the emulator at their times, as `esfp twin replay` does.
 fn gcode_log(input: &[u8]) -> Outcome {
     let text = String::from_utf8_lossy(input);
-    let lines = match crate::twin::replay::parse_log(&text, Path::new("fuzz.gcode")) {
+    let lines = match esfp::twin::replay::parse_log(&text, Path::new("fuzz.gcode")) {
         Ok(lines) => lines,
         Err(error) => return shape(&error.to_string()),
     };
