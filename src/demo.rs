@@ -17,7 +17,9 @@ use crate::noise::{Profile, corrupt};
 use crate::pipeline::source::{FollowError, follow_in_twin};
 use crate::pipeline::stream::{Hooks, MotionSource, StreamFrame};
 use crate::pipeline::{HumanFrame, Motion, RunConfig, RunSummary, TickReport};
-use crate::record::{RecordEvent, Recorder};
+use crate::record::{
+    RecordError, RecordEvent, Recorder, RecorderSettings, SkeletonSource, finish_run,
+};
 use crate::skeleton::Pose;
 use crate::smooth::{SmoothError, Smoother, by_name};
 
@@ -30,18 +32,27 @@ pub const PREFERRED_SMOOTHERS: &[&str] = &["savgol", "hpstm"];
 /// What the demo did.
 #[derive(Debug, Clone, Serialize)]
 pub struct DemoReport {
+    /// The procedural clip's name.
     pub clip: String,
+    /// Frames of the clip that went through the chain (after `max_frames`).
     pub frames: u64,
+    /// The noise profile that corrupted the clip (`demo.noise_profile`).
     pub noise_profile: String,
+    /// Seed of the noise draw and of randomised smoothers.
     pub seed: u64,
+    /// The smoother that ran (the one `auto` picked, if so configured).
     pub smoother: String,
-    /// Mean per-joint position error against the clean motion, mm.
+    /// Mean per-joint position error of the noisy input against the clean motion, mm.
     pub mpjpe_noisy_mm: f64,
+    /// Mean per-joint position error of the smoothed skeleton against the clean motion, mm.
     pub mpjpe_smoothed_mm: f64,
     /// Frames through smoothing, retargeting, the twin and its replay check, per second of wall time.
     pub pipeline_fps: f64,
+    /// Wall time of the streaming run and its check, s.
     pub wall_s: f64,
+    /// Where the command log was written.
     pub command_log: PathBuf,
+    /// The pipeline's run summary (commands, rejections, reach, latency).
     pub run: RunSummary,
 }
 
@@ -49,14 +60,32 @@ pub struct DemoReport {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum DemoError {
+    /// `demo.noise_profile` names no profile; the message lists the known ones.
     #[error("demo.noise_profile: {0}")]
     NoiseProfile(String),
+    /// `demo.smoother` names a smoother the registry cannot build.
     #[error("demo.smoother: {0}")]
     Smoother(#[from] SmoothError),
+    /// `auto` found none of [`PREFERRED_SMOOTHERS`] buildable.
     #[error("none of the smoothers {tried:?} is available")]
-    NoSmoother { tried: Vec<String> },
+    NoSmoother {
+        /// The registry names tried, in order.
+        tried: Vec<String>,
+    },
+    /// The streaming run itself failed (command log, twin).
     #[error(transparent)]
     Follow(#[from] FollowError),
+    /// The output folder or the JSON summary could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        /// The folder or file.
+        path: PathBuf,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
+    /// The rerun recording or its report could not be written.
+    #[error(transparent)]
+    Record(#[from] RecordError),
 }
 
 /// The configured smoother, or for `auto` the first of [`PREFERRED_SMOOTHERS`] that can be built.
@@ -74,6 +103,63 @@ pub fn pick_smoother(name: &str, seed: u64) -> Result<(String, Box<dyn Smoother>
         .ok_or_else(|| DemoError::NoSmoother {
             tried: PREFERRED_SMOOTHERS.iter().map(|s| s.to_string()).collect(),
         })
+}
+
+/// What [`run_demo_in`] wrote.
+#[derive(Debug, Clone)]
+pub struct DemoOutput {
+    /// What the demo did (also written as `demo.json`).
+    pub report: DemoReport,
+    /// The JSON summary, `<dir>/demo.json`.
+    pub json_path: PathBuf,
+    /// The rerun recording `<dir>/demo.rrd` and its report folder's page, when recording.
+    pub recording: Option<(PathBuf, PathBuf)>,
+}
+
+/// `esfp demo`: runs the demo into `dir` (created if missing): the command log `demo.gcode`, the summary
+/// `demo.json` and, when `record`, the rerun recording `demo.rrd` with its report folder.
+pub fn run_demo_in(
+    config: &Config,
+    dir: &Path,
+    max_frames: Option<usize>,
+    record: bool,
+) -> Result<DemoOutput, DemoError> {
+    let write_error = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| DemoError::Write { path, source }
+    };
+    std::fs::create_dir_all(dir).map_err(write_error(dir))?;
+    let log_path = dir.join("demo.gcode");
+    let json_path = dir.join("demo.json");
+    let recorder = if record {
+        let settings = RecorderSettings {
+            tick_skeleton: SkeletonSource::Smoothed,
+            name: "esfp demo".to_string(),
+            ..RecorderSettings::default()
+        };
+        Some(Recorder::create(&dir.join("demo.rrd"), settings)?)
+    } else {
+        None
+    };
+    let report = run_demo(config, max_frames, &log_path, recorder.as_ref())?;
+    // The report holds strings and numbers only, which JSON always encodes.
+    let text = serde_json::to_string_pretty(&report).unwrap_or_default();
+    crate::files::write_atomically(&json_path, format!("{text}\n").as_bytes())
+        .map_err(write_error(&json_path))?;
+    let recording = match recorder {
+        Some(recorder) => {
+            let path = recorder.path().to_path_buf();
+            let summary = serde_json::to_value(&report.run).unwrap_or_default();
+            let (_, report_path) = finish_run(recorder, "esfp demo", &summary)?;
+            report_path.map(|report_path| (path, report_path))
+        }
+        None => None,
+    };
+    Ok(DemoOutput {
+        report,
+        json_path,
+        recording,
+    })
 }
 
 /// Runs the demo on the first `max_frames` frames of the clip (all when `None`), writing the command log to
@@ -151,7 +237,6 @@ pub fn run_demo(
         &AtomicBool::new(false),
         &mut hooks,
     )?;
-    drop(hooks);
     let wall_s = started.elapsed().as_secs_f64();
     let run = outcome.summary;
     Ok(DemoReport {

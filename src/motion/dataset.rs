@@ -8,17 +8,21 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use super::MotionError;
+use super::{Clip, MotionError};
 
 /// A dataset split.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Split {
+    /// What the learned smoother is trained on.
     Train,
+    /// What settings and checkpoints are chosen on.
     Validation,
+    /// Held out: what the benchmark reports.
     Test,
 }
 
 impl Split {
+    /// The split's name on the command line and in file names (`train`, `validation`, `test`).
     pub fn name(self) -> &'static str {
         match self {
             Split::Train => "train",
@@ -57,11 +61,13 @@ pub fn data_dir() -> PathBuf {
     }
 }
 
-/// Archive paths relative to the data folder.
+/// Bandai Namco Research Motion dataset 1, relative to the data folder.
 pub const BANDAI_DS1_ARCHIVE: &str =
     "mocap/bandai_namco/Bandai-Namco-Research-Motiondataset-1.tar.xz";
+/// Bandai Namco Research Motion dataset 2 (styles), relative to the data folder.
 pub const BANDAI_DS2_ARCHIVE: &str =
     "mocap/bandai_namco/Bandai-Namco-Research-Motiondataset-2.tar.xz";
+/// CMU subjects 01–07 retargeted onto iClone's CC_Base rig, relative to the data folder.
 pub const CMU_ICLONE_ARCHIVE: &str = "mocap/cmu/IClone-CMU-Mocap_subjects01-07_CCBase.tar.xz";
 /// CMU trial 01_01 on the raw 31-joint skeleton: in no split (the same trial is in the iClone set).
 pub const CMU_RAW31_FILE: &str = "mocap/cmu/cmu_01_01_raw31.bvh";
@@ -153,6 +159,47 @@ pub fn split_files(split: Split) -> Result<Vec<PathBuf>, MotionError> {
         )?)?);
     }
     Ok(files)
+}
+
+/// Loads the clips of `paths` (BVH files or folders, any known rig) or, when `paths` is empty, of `split`, cut to
+/// `max_frames` frames in total (clips in order, the last one cut); a progress bar on stderr when `show_progress`.
+/// The first bad file stops the loading with its name and line.
+pub fn load_clips(
+    paths: &[PathBuf],
+    split: Split,
+    max_frames: Option<usize>,
+    show_progress: bool,
+) -> Result<Vec<Clip>, MotionError> {
+    let files = if paths.is_empty() {
+        split_files(split)?
+    } else {
+        let mut files = Vec::new();
+        for path in paths {
+            let found = super::bvh_files(path)?;
+            if found.is_empty() {
+                return Err(MotionError::NoBvhFiles { path: path.clone() });
+            }
+            files.extend(found);
+        }
+        files
+    };
+    let mut clips = Vec::new();
+    let mut total = 0;
+    let bar = crate::progress::bar(files.len() as u64, "loading", show_progress);
+    for file in &files {
+        if max_frames.is_some_and(|limit| total >= limit) {
+            break;
+        }
+        let mut clip = super::load_bvh(file)?;
+        if let Some(limit) = max_frames {
+            clip.truncate(limit - total);
+        }
+        total += clip.frames.len();
+        clips.push(clip);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(clips)
 }
 
 #[cfg(test)]

@@ -21,13 +21,41 @@ use crate::skeleton::{JOINT_COUNT, Pose};
 pub struct SmoothedFrame {
     /// Index of the input frame this estimates, counted from 0 per stream.
     pub index: u64,
+    /// The smoothed joints, in the frame and units of the input (metres).
     pub pose: Pose,
     /// Per-joint position covariance (m²), when the method provides one.
     pub covariance: Option<Box<[Matrix3<f64>; JOINT_COUNT]>>,
 }
 
 /// A streaming smoother.
+///
+/// # Example
+///
+/// A smoother from the registry, fed a noisy clip frame by frame; every frame comes back once, in order, and
+/// closer to the clean motion than the input was:
+///
+/// ```
+/// use esfp::metrics::evaluate;
+/// use esfp::noise::Profile;
+/// use esfp::skeleton::Pose;
+/// use esfp::smooth::{Smoother, by_name};
+///
+/// let clip = esfp::motion::procedural::demo_clip();
+/// let noisy = Profile::Complex.corrupt(&clip.frames, 7);
+/// let mut smoother: Box<dyn Smoother> = by_name("savgol", 0)?;
+/// let mut out = Vec::new();
+/// for pose in &noisy {
+///     smoother.push(pose, &mut out); // appends the frames whose look-ahead has arrived
+/// }
+/// smoother.flush(&mut out);
+/// assert!(out.iter().enumerate().all(|(i, frame)| frame.index == i as u64));
+/// let smoothed: Vec<Pose> = out.iter().map(|frame| frame.pose).collect();
+/// assert!(evaluate(&smoothed, &clip.frames).mpjpe < evaluate(&noisy, &clip.frames).mpjpe);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub trait Smoother: Send {
+    /// The method with its full setting, e.g. `savgol(window 31, order 2)`: what a report prints beside its
+    /// numbers.
     fn name(&self) -> String;
     /// Future frames needed before frame t is output; [`WHOLE_STREAM`] for offline methods.
     fn lookahead_frames(&self) -> usize;
@@ -46,11 +74,20 @@ pub const WHOLE_STREAM: usize = usize::MAX;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SmoothError {
+    /// The name is not in [`METHODS`].
     #[error("unknown smoothing method `{name}`; known: {known}")]
-    UnknownMethod { name: String, known: String },
+    UnknownMethod {
+        /// The name as given.
+        name: String,
+        /// [`METHODS`], comma-separated.
+        known: String,
+    },
+    /// A learned method whose model cannot be loaded (not installed, or not an HPSTM export).
     #[error("smoothing method `{name}`: {source}")]
     Learned {
+        /// The method's name.
         name: String,
+        /// Why its model is not usable.
         source: hpstm::HpstmError,
     },
 }

@@ -1,7 +1,10 @@
-//! Our own coverage-free fuzzer for the parsers that read outside input.
+//! Our own structure-aware fuzzer for the parsers that read outside input; not part of the library. Its sources are
+//! compiled into the two programs that use them: `src/bin/esfp-fuzz.rs` (the runner, `scripts/fuzz`) and the
+//! integration tests (`tests/it/fuzz_targets.rs`), both with `#[path]`, so they reach the library only through its
+//! public paths. The coverage-guided libFuzzer targets of the same parsers are the cargo-fuzz crate beside this
+//! folder (`fuzz/Cargo.toml`, `fuzz/fuzz_targets/`), which needs a nightly toolchain.
 //!
-//! There is no nightly toolchain here, so no cargo-fuzz/libFuzzer instrumentation. Instead each target gets a
-//! structure-aware mutation fuzzer: a corpus seeded from real files, mutations that know about bytes, lines,
+//! Each target gets a mutation fuzzer that works on stable Rust: a corpus seeded from real files, mutations that know about bytes, lines,
 //! tokens and numbers (flips, splices, truncation, NaN/Inf and extreme values, target dictionaries), and a cheap
 //! feedback signal in place of coverage: an input whose *outcome* (the error kind and message shape, or `ok`) was
 //! never seen before joins the corpus. Every input runs under `catch_unwind`; a panic is written to a file with
@@ -30,7 +33,9 @@ pub type Outcome = String;
 /// Settings of one fuzzing run.
 #[derive(Debug, Clone)]
 pub struct FuzzConfig {
+    /// Inputs to execute (seeds first, then mutants of the corpus).
     pub inputs: u64,
+    /// Seed of the mutator's random numbers: the same seed gives the same inputs.
     pub seed: u64,
     /// Largest input the mutator produces, bytes.
     pub max_len: usize,
@@ -58,25 +63,37 @@ impl Default for FuzzConfig {
 /// One input that made a target panic.
 #[derive(Debug, Clone)]
 pub struct Failure {
+    /// Which input of the run it was (0-based, seeds first).
     pub index: u64,
+    /// The panic's message.
     pub message: String,
+    /// The input's bytes.
     pub input: Vec<u8>,
+    /// Where it was written, when the run had a failures folder.
     pub saved_to: Option<PathBuf>,
 }
 
 /// What a run did.
 #[derive(Debug, Clone)]
 pub struct FuzzReport {
+    /// The target's name.
     pub target: &'static str,
+    /// Inputs executed.
     pub inputs: u64,
+    /// Wall time of the run.
     pub elapsed: Duration,
+    /// Seed inputs the target supplied (plus the stored regressions).
     pub seeds: usize,
+    /// Corpus size at the end: the inputs kept because they gave a new outcome shape.
     pub corpus: usize,
+    /// Distinct outcome shapes seen.
     pub distinct_outcomes: usize,
+    /// Every input that panicked.
     pub failures: Vec<Failure>,
 }
 
 impl FuzzReport {
+    /// Throughput of the run, inputs per second of wall time.
     pub fn inputs_per_s(&self) -> f64 {
         self.inputs as f64 / self.elapsed.as_secs_f64().max(1e-9)
     }
