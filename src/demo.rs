@@ -18,7 +18,7 @@ use crate::pipeline::source::{FollowError, follow_in_twin};
 use crate::pipeline::stream::{Hooks, MotionSource, StreamFrame};
 use crate::pipeline::{HumanFrame, Motion, RunConfig, RunSummary, TickReport};
 use crate::record::{
-    RecordError, RecordEvent, Recorder, RecorderSettings, SkeletonSource, finish_run,
+    RecordError, Recorder, RecorderSettings, SkeletonSource, finish_run,
 };
 use crate::skeleton::Pose;
 use crate::smooth::{SmoothError, Smoother, by_name};
@@ -207,14 +207,8 @@ pub fn run_demo(
         if let Some(smoothed) = &frame.frame {
             smoothed_poses.push(smoothed.joints_in_human);
         }
-        if let (Some(recorder), Some(raw)) = (recorder, &frame.raw) {
-            recorder.send(RecordEvent::Skeletons {
-                frame_index: frame.index,
-                t_s: frame.time_s,
-                raw_in_human: Some(Box::new(raw.joints_in_human)),
-                smoothed_in_human: None,
-                covariance_in_human_m2: None,
-            });
+        if let Some(recorder) = recorder {
+            crate::pipeline::run::record_frame(recorder, frame, true);
         }
     };
     let mut on_tick = |report: TickReport| {

@@ -226,20 +226,15 @@ pub fn run_source(
     let mut tracking = Vec::new();
     let mut retarget = RetargetStats::default();
     // A setting that cannot be used ends the run before the arm is touched.
-    if let Err(error) = Retargeter::new(
+    let unusable = Retargeter::new(
         config.retarget.clone(),
         Kinematics::new(crate::arm::kinematics::EndEffector::Normal),
-    ) {
-        summary.end = EndReason::Error(error.to_string());
-        return RunOutcome {
-            summary,
-            tracking,
-            retarget,
-            error: None,
-        };
-    }
-    if let Err(error) = config.build_smoother() {
-        summary.end = EndReason::Error(error.to_string());
+    )
+    .map(drop)
+    .map_err(|error| error.to_string())
+    .and_then(|()| config.build_smoother().map(drop).map_err(|error| error.to_string()));
+    if let Err(message) = unusable {
+        summary.end = EndReason::Error(message);
         return RunOutcome {
             summary,
             tracking,

@@ -174,7 +174,7 @@ fn check_log_with_twin_settings(
 }
 
 /// The estimator's own skeleton and compute time of a frame, beside the smoothed one the ticks carry.
-fn record_frame(recorder: &Recorder, frame: &StreamFrame, with_raw: bool) {
+pub(crate) fn record_frame(recorder: &Recorder, frame: &StreamFrame, with_raw: bool) {
     if let Some(raw) = frame.raw.as_ref().filter(|_| with_raw) {
         recorder.send(RecordEvent::Skeletons {
             frame_index: frame.index,

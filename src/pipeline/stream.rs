@@ -296,6 +296,22 @@ fn run_upstream(
         }
         true
     };
+    // Finishes the smoothed stream so far and starts the smoother afresh (after a stall or a gap): the frames on
+    // either side are not smoothed together. False when the command loop has gone.
+    let restart = |smoother: &mut Box<dyn Smoother>,
+                   pending: &mut VecDeque<Option<StreamFrame>>,
+                   out: &mut Vec<crate::smooth::SmoothedFrame>,
+                   last_pushed: &mut Option<(u64, Pose)>|
+     -> bool {
+        smoother.flush(out);
+        if !forward(pending, out) {
+            return false;
+        }
+        pending.clear();
+        smoother.reset();
+        *last_pushed = None;
+        true
+    };
     loop {
         if stop.load(Ordering::SeqCst) {
             return;
@@ -333,14 +349,11 @@ fn run_upstream(
         // smoothed together with the ones before.
         let after_stall = previous_time_s.is_some_and(|t| frame.time_s - t > stall_s);
         previous_time_s = Some(frame.time_s);
-        if after_stall && let Some(smoother) = smoother.as_mut() {
-            smoother.flush(&mut out);
-            if !forward(&mut pending, &mut out) {
-                return;
-            }
-            pending.clear();
-            smoother.reset();
-            last_pushed = None;
+        if after_stall
+            && let Some(smoother) = smoother.as_mut()
+            && !restart(smoother, &mut pending, &mut out, &mut last_pushed)
+        {
+            return;
         }
         match (smoother.as_mut(), frame.raw.as_ref()) {
             (Some(smoother), Some(raw)) => {
@@ -370,13 +383,9 @@ fn run_upstream(
             }
             (Some(smoother), None) => {
                 // A gap: the stream so far is finished first, then the smoother starts afresh.
-                smoother.flush(&mut out);
-                if !forward(&mut pending, &mut out) {
+                if !restart(smoother, &mut pending, &mut out, &mut last_pushed) {
                     return;
                 }
-                pending.clear();
-                smoother.reset();
-                last_pushed = None;
                 if to_loop.send(Upstream::Frame(Box::new(frame))).is_err() {
                     return;
                 }
