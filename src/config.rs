@@ -306,6 +306,20 @@ impl Config {
                 estimate.images_fps
             )));
         }
+        // The homing moves are long single moves: the safety gate passes those only when they are slow, so a
+        // faster setting would leave the arm where it stopped instead of at home.
+        let slow_feed_mm_min = self.session.safety.slow_feed_mm_min;
+        for (key, feed_mm_min) in [
+            ("session.home_feed_mm_min", self.session.home_feed_mm_min),
+            ("session.return_feed_mm_min", self.session.return_feed_mm_min),
+        ] {
+            if !(feed_mm_min > 0.0 && feed_mm_min <= slow_feed_mm_min) {
+                return Err(invalid(format!(
+                    "{key} = {feed_mm_min} must be positive and at most session.safety.slow_feed_mm_min = \
+                     {slow_feed_mm_min} (the safety gate refuses faster long moves)"
+                )));
+            }
+        }
         if !(self.twin.reach_tolerance_mm.is_finite() && self.twin.reach_tolerance_mm > 0.0) {
             return Err(invalid(format!(
                 "twin.reach_tolerance_mm = {} must be positive",

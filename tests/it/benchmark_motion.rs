@@ -174,15 +174,15 @@ fn malformed_bvh_is_an_error_naming_file_and_line() {
 
 #[test]
 fn cc_base_clips_are_upright_and_rigid_when_extracted() {
-    let folder =
-        esfp::native::shared_cache_dir().join("mocap/IClone-CMU-Mocap_subjects01-07_CCBase");
-    let Ok(files) = motion::bvh_files(&folder) else {
-        crate::util::skip(&format!(
-            "{} is not extracted yet (`esfp dataset export --split train` does it)",
-            folder.display()
-        ));
+    let archive = motion::dataset::data_dir().join(motion::dataset::CMU_ICLONE_ARCHIVE);
+    if !archive.is_file() {
+        crate::util::skip(&format!("{} is missing", archive.display()));
         return;
-    };
+    }
+    // Extracted once into the shared cache, as the dataset export does.
+    let folder = motion::dataset::extracted(&archive).unwrap();
+    let files = motion::bvh_files(&folder).unwrap();
+    assert!(!files.is_empty(), "{} holds no BVH file", folder.display());
     for file in files.iter().take(3) {
         let clip = motion::load_bvh(file).unwrap();
         let first = &clip.frames[0];

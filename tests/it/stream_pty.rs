@@ -140,9 +140,10 @@ fn run_in_process(motion: &Motion, log: &std::path::Path) -> (RunOutcome, Vec<(f
 }
 
 /// The default return home after the stop is slow; on the wall clock that would only make the test long.
+/// The fastest return home the safety gate passes as a long move (`slow_feed_mm_min`).
 fn quick_return() -> SessionConfig {
     SessionConfig {
-        return_feed_mm_min: 12_000.0,
+        return_feed_mm_min: 2_000.0,
         ..SessionConfig::default()
     }
 }
