@@ -9,12 +9,18 @@ use super::paths;
 
 /// Names of the views, for tests and for the screenshot script's expectations.
 pub const VIEW_ROBOT: &str = "Arm, target and tool (robot frame, mm)";
+/// Title of the performer's 3-D view.
 pub const VIEW_HUMAN: &str = "Performer (human frame, m)";
+/// Title of the input video's view.
 pub const VIEW_VIDEO: &str = "Video";
+/// Title of the tracking-error plot.
 pub const VIEW_ERROR: &str = "Tracking error (mm)";
+/// Title of the latency plot.
 pub const VIEW_LATENCY: &str = "Latency (ms)";
+/// Title of the plot of clipped ticks, E22 rejections and frames/s.
 pub const VIEW_EVENTS: &str = "Clip events, E22 rejections, frames/s";
 
+/// The layout embedded in every recording: the two 3-D scenes on the left, the video and the plots on the right.
 pub fn default_blueprint() -> Blueprint {
     let scenes: ContainerLike = Vertical::new([
         Spatial3DView::new(VIEW_ROBOT)

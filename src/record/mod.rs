@@ -53,55 +53,94 @@ pub fn default_recording_path(stem: &str) -> PathBuf {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RecordError {
+    /// This build has no recordings: it was compiled without the `record` feature.
     #[error(
         "this esfp was built without recordings; rebuild it with `cargo build --features record` to use --record"
     )]
     Unavailable,
+    /// The SDK could not open the recording's destinations (the file, the viewer or server, the spawned viewer).
     #[cfg(feature = "record")]
     #[error("cannot create the recording {}: {source}", path.display())]
     Create {
+        /// The recording file, or the destinations in words when there is no file.
         path: PathBuf,
+        /// The SDK's error.
         #[source]
         source: sdk::RecordingStreamError,
     },
+    /// A folder for a recording or a report could not be created.
     #[error("cannot create the folder {}: {source}", path.display())]
     Folder {
+        /// The folder.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The SDK refused to log an entity into the recording.
     #[cfg(feature = "record")]
     #[error("logging `{entity}` into the recording failed: {source}")]
     Log {
+        /// The entity path that was being logged.
         entity: String,
+        /// The SDK's error.
         #[source]
         source: sdk::RecordingStreamError,
     },
+    /// Flushing the recording's destinations at the end of the run failed.
     #[error("flushing the recording {} failed: {message}", path.display())]
-    Flush { path: PathBuf, message: String },
+    Flush {
+        /// The recording file (empty when the recording has none).
+        path: PathBuf,
+        /// The SDK's error, in words.
+        message: String,
+    },
+    /// The recording target names no file, no viewer or server to connect to and no viewer to spawn.
     #[error("a recording needs a destination: a file, --connect or --spawn")]
     NoDestination,
+    /// The writer thread panicked or ended without handing back its result.
     #[error("the recording's writer thread stopped unexpectedly")]
     WriterGone,
+    /// A recording file could not be opened for reading back.
     #[error("cannot read the recording {}: {source}", path.display())]
     Read {
+        /// The recording file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A recording file could not be decoded as a rerun stream.
     #[error("{} is not a readable rerun recording: {message}", path.display())]
-    Decode { path: PathBuf, message: String },
+    Decode {
+        /// The recording file.
+        path: PathBuf,
+        /// The decoder's error, in words.
+        message: String,
+    },
+    /// A file could not be written, or the writer thread could not be started.
     #[error("cannot write {}: {source}", path.display())]
     Write {
+        /// The file being written (the recording's when the writer thread failed to start).
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A plot could not be drawn.
     #[error("cannot draw the plot {}: {message}", path.display())]
-    Plot { path: PathBuf, message: String },
+    Plot {
+        /// The PNG being drawn (empty when no font for the plots could be registered).
+        path: PathBuf,
+        /// What went wrong, in words.
+        message: String,
+    },
+    /// A plot's image could not be encoded or saved.
     #[error("cannot encode the image {}: {source}", path.display())]
     Image {
+        /// The PNG file.
         path: PathBuf,
+        /// The image library's error.
         #[source]
         source: image::ImageError,
     },
@@ -161,46 +200,69 @@ pub enum RecordEvent {
     },
     /// The skeletons of one input frame: the estimator's and the smoother's, either may be missing.
     Skeletons {
+        /// Index of the input frame (the `frame` timeline).
         frame_index: u64,
+        /// Time of the frame since the run started, s (the `time` timeline).
         t_s: f64,
+        /// The estimator's joints, human frame, m.
         raw_in_human: Option<Box<Pose>>,
+        /// The smoother's joints, human frame, m.
         smoothed_in_human: Option<Box<Pose>>,
         /// Per-joint covariance of the smoothed joints, human frame, m².
         covariance_in_human_m2: Option<Box<[Matrix3<f64>; JOINT_COUNT]>>,
     },
     /// One video frame, RGB8, full size (the writer downscales it), with the 2-D joints found in it.
     Video {
+        /// Index of the input frame (the `frame` timeline).
         frame_index: u64,
+        /// Time of the frame since the run started, s (the `time` timeline).
         t_s: f64,
+        /// Width of the frame, px.
         width: u32,
+        /// Height of the frame, px.
         height: u32,
+        /// The pixels, row by row, three bytes (R, G, B) each.
         rgb: Vec<u8>,
+        /// The 2-D joints in the frame's pixel coordinates, when the estimator gives them.
         joints_in_image_px: Option<Box<[[f64; 2]; JOINT_COUNT]>>,
     },
     /// A stage's latency, ms, plotted under `series/latency_ms/<stage>`.
     StageLatency {
+        /// Index of the input frame (the `frame` timeline).
         frame_index: u64,
+        /// Time of the frame since the run started, s (the `time` timeline).
         t_s: f64,
+        /// Name of the stage, the last part of the entity path (e.g. `estimate`).
         stage: &'static str,
+        /// The stage's latency, ms.
         latency_ms: f64,
     },
     /// The run summary, markdown, logged once (static).
-    Summary { markdown: String },
+    Summary {
+        /// The summary's markdown text.
+        markdown: String,
+    },
 }
 
 /// What the writer logged, for messages and checks.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RecordStats {
+    /// Command ticks logged.
     pub ticks: u64,
+    /// Skeleton frames logged (from skeleton events and from ticks carrying a new frame).
     pub skeleton_frames: u64,
+    /// Video frames logged.
     pub video_frames: u64,
+    /// Tracking-error samples logged.
     pub tracking_samples: u64,
 }
 
 /// What [`Recorder::finish`] hands back: the counts and the series a report plots.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Finished {
+    /// What the writer logged.
     pub stats: RecordStats,
+    /// The per-tick positions and tracking errors a run report plots.
     pub series: report::RunSeries,
 }
 
@@ -208,8 +270,11 @@ pub struct Finished {
 /// spawned for the run; any of them together.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RecordTarget {
+    /// The `.rrd` file to write, if any.
     pub file: Option<PathBuf>,
+    /// The URL of a running viewer or server to stream to, if any.
     pub connect: Option<String>,
+    /// Whether to spawn a viewer for the run and stream to it.
     pub spawn: bool,
 }
 
@@ -217,6 +282,7 @@ impl RecordTarget {
     /// The rerun SDK's default address of a local viewer or server.
     pub const DEFAULT_URL: &'static str = "rerun+http://127.0.0.1:9876/proxy";
 
+    /// Whether the target has no destination at all.
     pub fn is_empty(&self) -> bool {
         self.file.is_none() && self.connect.is_none() && !self.spawn
     }
@@ -331,6 +397,7 @@ impl Recorder {
         self.file.then_some(self.path.as_path())
     }
 
+    /// The recording file's path; empty for a viewer-only recording (see [`Recorder::file`]).
     pub fn path(&self) -> &Path {
         &self.path
     }

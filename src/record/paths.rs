@@ -14,9 +14,11 @@ pub const TIMELINE_TIME: &str = "time";
 pub const HUMAN: &str = "human";
 /// The estimator's joints, before smoothing: points and bone line strips.
 pub const HUMAN_RAW_JOINTS: &str = "human/raw/joints";
+/// Bone line strips of the estimator's joints, before smoothing.
 pub const HUMAN_RAW_BONES: &str = "human/raw/bones";
 /// The smoothed joints the retargeter followed.
 pub const HUMAN_SMOOTHED_JOINTS: &str = "human/smoothed/joints";
+/// Bone line strips of the smoothed joints.
 pub const HUMAN_SMOOTHED_BONES: &str = "human/smoothed/bones";
 /// 1-σ ellipsoids of the arm joints' covariance (shoulders, elbows, wrists), when the smoother gives one.
 pub const HUMAN_COVARIANCE: &str = "human/smoothed/covariance";
@@ -25,22 +27,28 @@ pub const HUMAN_COVARIANCE: &str = "human/smoothed/covariance";
 pub const ROBOT: &str = "robot";
 /// The arm posed from the twin's joints: link line strip, joint points, base and link boxes.
 pub const ROBOT_ARM_LINKS: &str = "robot/arm/links";
+/// Joint points of the posed arm.
 pub const ROBOT_ARM_JOINTS: &str = "robot/arm/joints";
+/// Boxes of the posed arm's base: the plate and the turntable column.
 pub const ROBOT_ARM_BASE: &str = "robot/arm/base";
 /// The performer's wrist mapped into the robot frame (before projection onto the reachable set), and its trail.
 pub const ROBOT_TARGET: &str = "robot/target";
+/// The mapped wrist target's trail: its recent positions as a line strip.
 pub const ROBOT_TARGET_TRAIL: &str = "robot/target_trail";
 /// The goal after projection onto the firmware's reachable set (differs from the target on clipped ticks).
 pub const ROBOT_GOAL: &str = "robot/goal";
 /// The twin's tool point, and its trail.
 pub const ROBOT_TOOL: &str = "robot/tool";
+/// The twin's tool trail: its recent positions as a line strip.
 pub const ROBOT_TOOL_TRAIL: &str = "robot/tool_trail";
 /// The boundary of the firmware's reachable set (static line strips, logged once).
 pub const ROBOT_REACHABLE: &str = "robot/reachable";
 
 /// The downscaled input frame and the 2-D landmarks drawn on it.
 pub const VIDEO: &str = "video";
+/// The downscaled input frame, JPEG.
 pub const VIDEO_IMAGE: &str = "video/image";
+/// The 2-D joints found in the frame (points, bones under `video/landmarks/bones`), px of the downscaled frame.
 pub const VIDEO_LANDMARKS: &str = "video/landmarks";
 
 /// Scalar series.

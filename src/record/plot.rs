@@ -19,15 +19,20 @@ const FONT_CANDIDATES: [&str; 2] = [
 /// One line of a chart.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
+    /// Name in the panel's legend.
     pub name: String,
+    /// Line colour, (red, green, blue).
     pub color: (u8, u8, u8),
+    /// The line's (x, y) points, in the axes' units; points with a non-finite coordinate are not drawn.
     pub points: Vec<(f64, f64)>,
 }
 
 /// One panel of a stacked line chart: its own y axis.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Panel {
+    /// Label of the panel's y axis.
     pub y_label: String,
+    /// The lines drawn in the panel.
     pub series: Vec<Series>,
 }
 

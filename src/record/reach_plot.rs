@@ -14,6 +14,7 @@ use super::plot::{ensure_font, plot_error, write_png};
 use super::report::RunSeries;
 use crate::arm::kinematics::{EndEffector, Kinematics};
 
+/// File name of the picture inside the report folder.
 pub const REACH_PLOT: &str = "reach.png";
 
 /// Grid step at which the reachable set's sections are drawn, mm.

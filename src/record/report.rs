@@ -23,11 +23,16 @@ pub struct RunSeries {
     pub tracking_error_mm: Vec<(f64, f64)>,
 }
 
+/// The positions of one tick, robot frame, mm; each is missing when the tick had none.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickPositions {
+    /// Pipeline time of the tick since the run started, s.
     pub t_s: f64,
+    /// The performer's wrist mapped into the robot frame, before projection onto the reachable set.
     pub mapped_in_robot_mm: Option<Vector3<f64>>,
+    /// The goal after projection onto the firmware's reachable set.
     pub goal_in_robot_mm: Option<Vector3<f64>>,
+    /// The twin's tool at the start of the tick.
     pub tool_in_robot_mm: Option<Vector3<f64>>,
 }
 
@@ -57,8 +62,11 @@ pub fn report_dir(recording: &Path) -> PathBuf {
 
 /// File names inside the report folder.
 pub const REPORT_FILE: &str = "report.md";
+/// Plot of the mapped wrist, the goal and the tool over time, per axis.
 pub const TRACKING_PLOT: &str = "tracking.png";
+/// Histogram of the tracking error.
 pub const ERROR_HISTOGRAM: &str = "error_histogram.png";
+/// Bar chart of a benchmark comparison's first metric.
 pub const METHODS_PLOT: &str = "methods.png";
 
 fn create_dir(dir: &Path) -> Result<(), RecordError> {
@@ -222,7 +230,9 @@ pub fn write_run_report(
 /// One method of a benchmark comparison and its numbers (name → value, the first one plotted).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MethodRow {
+    /// Name of the method.
     pub method: String,
+    /// The method's numbers as (metric name, value), in table order.
     pub metrics: Vec<(String, f64)>,
 }
 

@@ -22,11 +22,17 @@ use crate::arm::kinematics::JointAngles;
 
 /// Joint names in the URDF, in the order of the table above.
 pub const BASE_YAW: &str = "base_yaw";
+/// The lower arm's joint, driven by the lower-arm stepper.
 pub const SHOULDER: &str = "shoulder";
+/// The crank's joint, driven by the upper-arm stepper.
 pub const CRANK: &str = "crank";
+/// The passive elbow of the rear parallelogram.
 pub const ELBOW: &str = "elbow";
+/// The passive rear rod of the rear parallelogram.
 pub const REAR_ROD: &str = "rear_rod";
+/// The passive wrist pitch that keeps the flange level.
 pub const WRIST_PITCH: &str = "wrist_pitch";
+/// The wrist's turn, driven by the wrist servo.
 pub const WRIST_YAW: &str = "wrist_yaw";
 
 /// The joints a motor drives, in actuator order.
@@ -48,12 +54,19 @@ pub const WRIST_CENTRE_DEG: f64 = 90.0;
 /// Positions of all seven URDF joints, radians.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UrdfJoints {
+    /// Base yaw: B − 90°, radians.
     pub base_yaw: f64,
+    /// Shoulder: 90° − L, radians.
     pub shoulder: f64,
+    /// Crank: R, radians.
     pub crank: f64,
+    /// Elbow (passive): crank − shoulder, radians.
     pub elbow: f64,
+    /// Rear rod (passive): shoulder − crank, radians.
     pub rear_rod: f64,
+    /// Wrist pitch (passive): −crank, radians.
     pub wrist_pitch: f64,
+    /// Wrist yaw: servo − 90°, radians.
     pub wrist_yaw: f64,
 }
 
@@ -89,13 +102,18 @@ impl UrdfJoints {
 /// Positions of the four motor-driven URDF joints, radians, in [`DRIVEN`] order.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DrivenJoints {
+    /// Base yaw: B − 90°, radians.
     pub base_yaw: f64,
+    /// Shoulder: 90° − L, radians.
     pub shoulder: f64,
+    /// Crank: R, radians.
     pub crank: f64,
+    /// Wrist yaw: servo − 90°, radians.
     pub wrist_yaw: f64,
 }
 
 impl DrivenJoints {
+    /// Where the driven joints sit when the steppers stand at `firmware` and the servo at `wrist_servo_deg`.
     pub fn from_firmware(firmware: &JointAngles, wrist_servo_deg: f64) -> Self {
         Self {
             base_yaw: (firmware.base_deg - 90.0).to_radians(),
@@ -117,6 +135,7 @@ impl DrivenJoints {
         )
     }
 
+    /// The positions as an array, radians, in [`DRIVEN`] order.
     pub fn as_array(&self) -> [f64; 4] {
         [self.base_yaw, self.shoulder, self.crank, self.wrist_yaw]
     }

@@ -32,40 +32,90 @@ pub use sim::Twin;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum TwinError {
+    /// A file (the URDF or the scene) could not be read.
     #[error("cannot read {path}: {source}")]
     Read {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// The URDF could not be parsed.
     #[error("{path}: not a valid URDF: {message}")]
-    Urdf { path: PathBuf, message: String },
+    Urdf {
+        /// The URDF file.
+        path: PathBuf,
+        /// The parser's error, in words.
+        message: String,
+    },
+    /// The URDF, or the model built from it, lacks a joint the twin needs.
     #[error(
         "{path}: the URDF has no joint named `{joint}` (the twin needs base_yaw, shoulder, crank, elbow, rear_rod, wrist_pitch, wrist_yaw)"
     )]
-    MissingJoint { path: PathBuf, joint: String },
+    MissingJoint {
+        /// The URDF file.
+        path: PathBuf,
+        /// The missing joint's name.
+        joint: String,
+    },
+    /// The model built from the URDF lacks a link the twin needs (the flange the tool site rides on).
     #[error("{path}: the URDF has no link named `{link}`")]
-    MissingLink { path: PathBuf, link: String },
+    MissingLink {
+        /// The URDF file.
+        path: PathBuf,
+        /// The missing link's name.
+        link: String,
+    },
+    /// A URDF joint is not what the joint mapping assumes (its type, links, axis, frame, limits or mimic).
     #[error("{path}: joint `{joint}` {problem}")]
     BadJoint {
+        /// The URDF file.
         path: PathBuf,
+        /// The joint's name.
         joint: String,
+        /// What is wrong with the joint, in words.
         problem: String,
     },
+    /// A dimension of the URDF differs from the firmware kinematics by more than the tolerance.
     #[error(
         "{path}: the URDF's {what} is {urdf_mm:.4} mm but the firmware kinematics say {firmware_mm:.4} mm"
     )]
     GeometryMismatch {
+        /// The URDF file.
         path: PathBuf,
+        /// Which dimension, in words.
         what: &'static str,
+        /// The URDF's value, mm.
         urdf_mm: f64,
+        /// The value the firmware kinematics call for, mm.
         firmware_mm: f64,
     },
+    /// MuJoCo refused to build, compile or save the model or the scene.
     #[error("{path}: MuJoCo: {message}")]
-    Mujoco { path: PathBuf, message: String },
+    Mujoco {
+        /// The URDF or scene file the model comes from.
+        path: PathBuf,
+        /// MuJoCo's error, in words.
+        message: String,
+    },
+    /// The firmware's home position has no joint solution for the end effector, so there is no home keyframe.
     #[error("the firmware's home position is unreachable for this end effector: {message}")]
-    HomeUnreachable { message: String },
+    HomeUnreachable {
+        /// The inverse kinematics' error, in words.
+        message: String,
+    },
+    /// The offscreen renderer could not start or could not draw or write a frame.
     #[error("rendering failed: {message}")]
-    Render { message: String },
+    Render {
+        /// What failed, in words.
+        message: String,
+    },
+    /// The compiled model lacks an element the twin looks up by name, or its home keyframe is unusable.
     #[error("the compiled model has no {kind} named `{name}`")]
-    MissingElement { kind: &'static str, name: String },
+    MissingElement {
+        /// The kind of element (`joint`, `actuator`, `site`, `body`, `keyframe`, `usable keyframe`).
+        kind: &'static str,
+        /// The element's name.
+        name: String,
+    },
 }

@@ -21,10 +21,13 @@ use crate::arm::kinematics::{EndEffector, Kinematics};
 pub const ARM_MJCF_NAME: &str = "uarm_swift_pro.xml";
 /// Default class of every element the twin adds (Menagerie names the root class after the robot).
 pub const ROOT_CLASS: &str = "uarm_swift_pro";
+/// The site at the tool point, on the flange at the end effector's offsets.
 pub const TOOL_SITE: &str = "tool";
 /// Body the tool site rides on: the flange the parallelogram keeps level.
 pub const FLANGE_BODY: &str = "wrist";
+/// The base's body, whose frame is the robot frame the tool point is given in.
 pub const BASE_BODY: &str = "base_link";
+/// The keyframe with the arm at the firmware's home position, servos holding there.
 pub const HOME_KEY: &str = "home";
 /// Sensor reporting the tool point in the base frame, metres.
 pub const TOOL_SENSOR: &str = "tool_pos";

@@ -23,6 +23,7 @@ impl std::fmt::Debug for FrameWriter {
 }
 
 impl FrameWriter {
+    /// Starts an offscreen renderer for `twin`'s model, frames `width` × `height` px, through [`CAMERA`].
     pub fn new(twin: &Twin, width: u32, height: u32) -> Result<Self, TwinError> {
         let model = twin.model();
         let camera = match model.name_to_id(MjtObjBase::mjOBJ_CAMERA, CAMERA) {

@@ -30,36 +30,54 @@ pub struct LogLine {
     pub line_number: usize,
     /// When the host sent it, s; `None` in a plain G-code file.
     pub time_s: Option<f64>,
+    /// The G-code, without the time prefix and the comment.
     pub gcode: String,
 }
 
+/// Why a command log could not be read.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ReplayError {
+    /// The log file could not be read.
     #[error("cannot read {path}: {source}")]
     Read {
+        /// The log file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// A `t=` prefix is not a finite non-negative number of seconds.
     #[error(
         "{path}:{line}: `{text}` is not a time; write t=<seconds> (a non-negative number), then the G-code"
     )]
     BadTime {
+        /// The log file.
         path: PathBuf,
+        /// 1-based line number.
         line: usize,
+        /// The prefix as written, `t=` included.
         text: String,
     },
+    /// A line has a time but no G-code after it.
     #[error("{path}:{line}: t={time_s} has no G-code after it")]
     NoCommand {
+        /// The log file.
         path: PathBuf,
+        /// 1-based line number.
         line: usize,
+        /// The line's time, s.
         time_s: f64,
     },
+    /// A line's time is earlier than that of the timed line before it.
     #[error("{path}:{line}: t={time_s} is earlier than the line before it (t={previous_s})")]
     TimeGoesBack {
+        /// The log file.
         path: PathBuf,
+        /// 1-based line number.
         line: usize,
+        /// The line's time, s.
         time_s: f64,
+        /// The time of the timed line before it, s.
         previous_s: f64,
     },
 }
@@ -116,6 +134,7 @@ pub fn parse_log(text: &str, source: &Path) -> Result<Vec<LogLine>, ReplayError>
     Ok(lines)
 }
 
+/// Reads the command log at `path` (see [`parse_log`]).
 pub fn read_log(path: &Path) -> Result<Vec<LogLine>, ReplayError> {
     let text = std::fs::read_to_string(path).map_err(|source| ReplayError::Read {
         path: path.to_path_buf(),
@@ -124,6 +143,7 @@ pub fn read_log(path: &Path) -> Result<Vec<LogLine>, ReplayError> {
     parse_log(&text, path)
 }
 
+/// How a replay judges the arm.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReplaySettings {
     /// Time after a move's nominal end before its reach is judged, s.
@@ -147,25 +167,45 @@ impl Default for ReplaySettings {
 /// What a replay found. The first six fields are the report format of issue 4; the rest explain them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ReplayReport {
+    /// Lines sent to the emulator.
     pub commands: u64,
+    /// Commands the firmware accepted.
     pub accepted: u64,
+    /// Commands rejected as unreachable (`E22`).
     pub rejected_e22: u64,
+    /// Judged moves after which the tool was not within the tolerance of the target.
     pub reach_violations: u64,
+    /// Largest distance between the tool and a judged move's target at its check, mm.
     pub max_reach_error_mm: f64,
+    /// Simulated time over wall time of the replay (infinite when no wall time passed).
     pub sim_realtime_factor: f64,
+    /// Commands rejected for bad parameters (`E21`).
     pub rejected_e21: u64,
+    /// Commands rejected because the queue was full (`E23`); always 0, the firmware never sends it.
     pub rejected_e23: u64,
+    /// Lines the firmware did not know as a command.
     pub unknown_commands: u64,
+    /// Accepted moves that came due for a reach check: judged, superseded or interrupted.
     pub moves: u64,
+    /// Moves whose reach was judged.
     pub reach_checked: u64,
+    /// Moves the next move took over before their check (not judged).
     pub superseded: u64,
+    /// Moves cut short by `M2000` before their check (not judged).
     pub interrupted: u64,
+    /// How many times the simulated arm ran into a joint limit.
     pub joint_limit_contacts: u64,
+    /// Largest distance, at any control tick, between the tool and where the current joint setpoint puts it, mm.
     pub max_tracking_error_mm: f64,
+    /// Whether the log had times and was replayed on that clock (else one command per nominal move time).
     pub timed: bool,
+    /// The settle time used, s.
     pub settle_s: f64,
+    /// The reach tolerance used, mm.
     pub tolerance_mm: f64,
+    /// Simulated time of the replay, s.
     pub sim_time_s: f64,
+    /// Wall time the replay took, s.
     pub wall_time_s: f64,
 }
 

@@ -94,6 +94,7 @@ impl Twin {
         })
     }
 
+    /// The compiled MuJoCo model.
     pub fn model(&self) -> &MjModel {
         self.data.model()
     }
@@ -103,18 +104,22 @@ impl Twin {
         &self.data
     }
 
+    /// The raw MuJoCo state, mutable, e.g. for the renderer to sync from.
     pub fn data_mut(&mut self) -> &mut MjData<Box<MjModel>> {
         &mut self.data
     }
 
+    /// The end effector the tool site was placed for.
     pub fn effector(&self) -> EndEffector {
         self.effector
     }
 
+    /// Simulated time, s.
     pub fn time_s(&self) -> f64 {
         self.data.time()
     }
 
+    /// The model's physics step, s.
     pub fn timestep_s(&self) -> f64 {
         self.data.model().opt().timestep
     }
@@ -204,6 +209,7 @@ impl Twin {
             .collect()
     }
 
+    /// How many MuJoCo warnings of the kinds in [`Self::warning_counts`] fired since the last reset.
     pub fn total_warnings(&self) -> i32 {
         self.warning_counts().iter().map(|(_, count)| count).sum()
     }
