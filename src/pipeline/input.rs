@@ -21,7 +21,12 @@ pub enum RunInput {
     /// A joint file written by `esfp estimate` (camera frame).
     Joints(PathBuf),
     /// A video file; `realtime` plays it at its own frame rate, newest frame winning (as a camera would).
-    Video { path: PathBuf, realtime: bool },
+    Video {
+        /// The video file.
+        path: PathBuf,
+        /// Whether to pace the video on the wall clock at its own frame rate.
+        realtime: bool,
+    },
     /// A folder of images in file-name order, at the configuration's `estimate.images_fps`.
     Images(PathBuf),
     /// A camera by index (needs the `camera` feature); always live.
@@ -64,14 +69,19 @@ impl RunInput {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum InputError {
+    /// The BlazePose models could not be loaded.
     #[error("the BlazePose models could not be loaded (run scripts/setup): {0}")]
     Models(#[source] BlazePoseError),
+    /// The video, image folder or camera could not be opened.
     #[error("cannot open {name}: {source}")]
     Open {
+        /// The input in words (see [`RunInput::describe`]).
         name: String,
+        /// Why the source failed to open.
         #[source]
         source: SourceError,
     },
+    /// The joint file could not be read.
     #[error(transparent)]
     Joints(#[from] PipelineError),
 }
@@ -82,8 +92,11 @@ pub enum InputError {
 /// would make the writer's queue grow by megabytes a frame whenever it falls behind; a 4× smaller one is cheap to
 /// take and small to queue (the writer still resizes it properly to the recording's width).
 pub struct VideoTap<'a, M> {
+    /// The model that estimates the pose.
     pub inner: M,
+    /// The recording that receives the shrunk frames and their 2-D joints.
     pub recorder: &'a Recorder,
+    /// The widest a shrunk frame may be, pixels.
     pub max_width_px: u32,
 }
 

@@ -46,14 +46,25 @@ use crate::twin::{Twin, TwinError};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PipelineError {
+    /// The joint file could not be read.
     #[error(transparent)]
     JointsFile(#[from] JointsFileError),
+    /// The joint file holds no frames.
     #[error("{}: the joint file has no frames", path.display())]
-    NoFrames { path: PathBuf },
+    NoFrames {
+        /// The joint file.
+        path: PathBuf,
+    },
+    /// The joint file gives no frame rate, and its frame times do not give one either.
     #[error("{}: no `fps`, and the frame times do not give one", path.display())]
-    NoFrameRate { path: PathBuf },
+    NoFrameRate {
+        /// The joint file.
+        path: PathBuf,
+    },
+    /// The command log could not be read back for the twin's check.
     #[error(transparent)]
     Replay(#[from] ReplayError),
+    /// The twin could not be built.
     #[error(transparent)]
     Twin(#[from] TwinError),
 }
@@ -87,7 +98,9 @@ pub struct RunConfig {
     pub smoother: String,
     /// `realtime` (default) or `fit` (see [`Playback`]).
     pub playback: Playback,
+    /// The retargeting settings: how the person's wrist is mapped into the arm's workspace.
     pub retarget: RetargetConfig,
+    /// The session's settings (streaming, homing, timeouts, the safety gate).
     pub session: SessionConfig,
     /// Tracking within this distance of the last commanded target counts as on target, mm. Default 2 (the twin's
     /// reach check).

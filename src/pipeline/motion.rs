@@ -20,6 +20,7 @@ pub fn human_from_camera() -> Matrix3<f64> {
 /// One frame of input, already in the human frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HumanFrame {
+    /// The joint positions, human frame, m.
     pub joints_in_human: Pose,
     /// Filtered per-joint covariance, human frame, m², when a filter supplies one.
     pub covariance_in_human_m2: Option<Box<[Matrix3<f64>; JOINT_COUNT]>>,
@@ -59,7 +60,9 @@ impl HumanFrame {
 /// A motion to follow: frames at a fixed rate, `None` where there was no pose.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Motion {
+    /// The frame rate, frames per second.
     pub fps: f64,
+    /// The frames in order, `None` where no pose was found.
     pub frames: Vec<Option<HumanFrame>>,
 }
 
@@ -126,6 +129,7 @@ impl Motion {
         (index, Cow::Owned(Some(a.blend(b, fraction))))
     }
 
+    /// The motion's length at its frame rate, s.
     pub fn duration_s(&self) -> f64 {
         self.frames.len() as f64 / self.fps
     }

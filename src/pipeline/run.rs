@@ -21,6 +21,7 @@ use crate::twin::TwinError;
 /// What to run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunRequest {
+    /// The input to follow.
     pub input: RunInput,
     /// Stream to the real arm on this serial port (the twin mirrors every line).
     pub real: Option<String>,
@@ -34,18 +35,25 @@ pub struct RunRequest {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RunError {
+    /// The input could not be opened.
     #[error(transparent)]
     Input(#[from] InputError),
+    /// The folder for the command log could not be created.
     #[error("cannot create the folder {} for the command log: {source}", path.display())]
     LogFolder {
+        /// The folder.
         path: PathBuf,
+        /// Why it could not be created.
         #[source]
         source: std::io::Error,
     },
+    /// The command log could not be created, or the serial port could not be opened.
     #[error(transparent)]
     Sink(#[from] SinkError),
+    /// The MuJoCo twin could not be built.
     #[error("the MuJoCo twin could not be built: {0}")]
     Twin(#[source] TwinError),
+    /// The twin's check of the command log could not run.
     #[error(transparent)]
     Check(#[from] PipelineError),
 }
@@ -53,6 +61,7 @@ pub enum RunError {
 /// What a run did, and whether the twin check of its log could run.
 #[derive(Debug)]
 pub struct RunResult {
+    /// What the run did: its summary, tracking and retargeting numbers.
     pub outcome: RunOutcome,
     /// Why the twin's replay check of the log failed, if it did (the reach numbers are then the run's own).
     pub check_problem: Option<String>,

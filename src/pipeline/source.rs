@@ -28,7 +28,9 @@ use crate::twin::replay::{ReplaySettings, read_log, replay};
 
 /// Decoded frames: prefetched from a file, or the newest of a live source.
 pub enum Frames {
+    /// A file's frames, decoded ahead and every one estimated (offline).
     Buffered(Box<dyn FrameSource + Send>),
+    /// A live source's frames on the wall clock, the newest one winning.
     Live(LatestFrame),
 }
 
@@ -315,8 +317,10 @@ impl Drop for LatestFrame {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FollowError {
+    /// The command log could not be created.
     #[error(transparent)]
     Log(#[from] SinkError),
+    /// The twin could not be built, or the log could not be read back for its check.
     #[error(transparent)]
     Pipeline(#[from] PipelineError),
 }

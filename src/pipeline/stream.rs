@@ -77,10 +77,15 @@ pub struct SourceFrame {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PoseSourceError {
+    /// Reading, decoding or estimating a frame failed.
     #[error(transparent)]
     Estimate(#[from] EstimateError),
+    /// The source failed for another reason.
     #[error("{message}")]
-    Failed { message: String },
+    Failed {
+        /// The failure in words.
+        message: String,
+    },
 }
 
 /// Frames into the pipeline, one at a time.
@@ -124,6 +129,7 @@ pub struct MotionSource {
 }
 
 impl MotionSource {
+    /// Plays `motion` from its first frame, at its own frame rate.
     pub fn new(motion: Motion) -> Self {
         MotionSource { motion, next: 0 }
     }
@@ -159,11 +165,16 @@ impl PoseSource for MotionSource {
 pub enum ScriptStep {
     /// A frame at this presentation time.
     Frame {
+        /// Presentation time from the start of the source, s.
         time_s: f64,
+        /// The pose, `None` where nobody was found.
         frame: Option<HumanFrame>,
     },
     /// The source fails here (a camera unplugged, a decoder error).
-    Fail { message: String },
+    Fail {
+        /// The failure in words.
+        message: String,
+    },
 }
 
 /// A source that plays a script: frames at given times, gaps (a frozen camera), failures. On the simulated
@@ -175,6 +186,7 @@ pub struct ScriptedSource {
 }
 
 impl ScriptedSource {
+    /// Plays `steps` in order; `fps` is the nominal frame rate that turns frame times into indices.
     pub fn new(fps: f64, steps: impl IntoIterator<Item = ScriptStep>) -> Self {
         ScriptedSource {
             steps: steps.into_iter().collect(),
@@ -214,13 +226,17 @@ impl PoseSource for ScriptedSource {
 /// A frame as the command loop gets it: the estimator's pose and the smoother's.
 #[derive(Debug, Clone)]
 pub struct StreamFrame {
+    /// 0-based position in the source (a live source may skip indices: dropped frames).
     pub index: u64,
+    /// Presentation time from the start of the source, s.
     pub time_s: f64,
+    /// When the frame became available (grabbed, presentation time reached, read).
     pub available: Instant,
     /// The source's pose (before smoothing).
     pub raw: Option<HumanFrame>,
     /// What the retargeter sees: the smoothed pose (the raw one without a smoother).
     pub frame: Option<HumanFrame>,
+    /// Compute time of the estimate, ms (0 for sources that do not estimate).
     pub estimate_ms: f64,
 }
 
@@ -233,11 +249,17 @@ pub(super) enum Upstream {
 /// What the terminal's one-line status shows, handed over a few times a second on live runs.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LiveStatus {
+    /// Wall time since the stream started, s.
     pub elapsed_s: f64,
+    /// Frames that reached the command loop so far.
     pub frames: u64,
+    /// Those frames per second of wall time.
     pub fps: f64,
+    /// 95th percentile of the frame latency so far, ms.
     pub latency_ms_p95: f64,
+    /// Frames a newer one replaced before the estimator got to them.
     pub frames_dropped: u64,
+    /// Ticks so far whose mapped wrist was projected onto the reachable set.
     pub clipped: u64,
     /// The arm's state in words: `following`, `holding (no frame)`, `holding (no person)`, `going home`.
     pub arm: &'static str,
@@ -246,9 +268,11 @@ pub struct LiveStatus {
 /// Callbacks of a run; each must return quickly (they run on the command loop).
 #[derive(Default)]
 pub struct Hooks<'a> {
+    /// Every command tick's report.
     pub on_tick: Option<&'a mut dyn FnMut(TickReport)>,
     /// Every frame as it reaches the command loop.
     pub on_frame: Option<&'a mut dyn FnMut(&StreamFrame)>,
+    /// The live status, a few times a second (live runs only).
     pub on_status: Option<&'a mut dyn FnMut(&LiveStatus)>,
 }
 
@@ -403,8 +427,11 @@ fn run_upstream(
 
 /// Everything the command loop produced.
 pub struct StreamOutcome {
+    /// The tracking samples, in time order.
     pub tracking: Vec<TrackingSample>,
+    /// The retargeter's counters over the stream.
     pub retarget: RetargetStats,
+    /// The session error that ended the stream early, if one did.
     pub error: Option<SessionError>,
 }
 

@@ -27,50 +27,76 @@ use crate::twin::replay::ReplayReport;
 ///   twin check excluded); `total_wall_s`: the whole run from the source's start to the summary.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct RunSummary {
+    /// Frames that reached the command loop (live: those not dropped).
     pub frames: u64,
+    /// Frames with a pose among them.
     pub frames_with_pose: u64,
+    /// Frames processed per second of wall time (`frames / total_wall_s`).
     pub fps: f64,
+    /// Lines the retargeter produced for the arm (moves and wrist), sent or superseded.
     pub commands: u64,
+    /// Ticks whose mapped wrist was outside the reachable set and was projected onto it.
     pub clipped: u64,
+    /// Moves the device refused as unreachable (E22).
     pub rejected_e22: u64,
+    /// Moves not reached (the twin's check), or until it runs tracking samples beyond the tolerance (see above).
     pub reach_violations: u64,
+    /// Largest reach error, mm.
     pub max_reach_error_mm: f64,
+    /// Median frame latency, ms.
     pub latency_ms_p50: f64,
+    /// 95th percentile of the frame latency, ms.
     pub latency_ms_p95: f64,
     /// Command ticks, and the share of ticks with a pose that were clipped.
     pub ticks: u64,
+    /// Share of the ticks with a pose that were clipped, 0 to 1.
     pub clipped_share: f64,
     /// Moves the twin's replay check judged (the others were superseded by newer targets), when it ran.
     pub reach_checked: Option<u64>,
     /// Tool-to-target distance one tick after each move, mm: mean, 95th percentile, largest; and the samples.
     pub tracking_error_mm_mean: f64,
+    /// 95th percentile of the tracking error, mm.
     pub tracking_error_mm_p95: f64,
+    /// Largest tracking error, mm.
     pub tracking_error_mm_max: f64,
+    /// Tracking samples taken.
     pub tracking_samples: u64,
     /// Tool versus the mapped wrist (what the person asked for) one tick after each move, over the ticks whose
     /// mapped wrist was reachable, mm: mean, 95th percentile; this includes the speed limit's lag.
     pub follow_error_mm_mean: f64,
+    /// 95th percentile of the follow error, mm.
     pub follow_error_mm_p95: f64,
+    /// Follow samples taken (ticks whose mapped wrist was reachable).
     pub follow_samples: u64,
+    /// Command ticks per second, Hz (`retarget.command_rate_hz`).
     pub command_rate_hz: f64,
     /// Motion seconds per run second (1 unless `playback = "fit"` slowed the motion down).
     pub playback_speed: f64,
     /// How long the motion waited on its first frame while the arm came from home, s.
     pub lead_in_s: f64,
+    /// How the run ended.
     pub end: EndReason,
+    /// The device the session streamed to, in words (`twin`, `serial /dev/ttyACM0`).
     pub device: String,
+    /// Lines written to the device.
     pub lines_sent: u64,
     /// The commands the device refused (E22), at most the first 20, as sent.
     pub rejected_commands: Vec<String>,
     /// Wall-clock ticks that were skipped because the run fell behind (always 0 offline).
     pub ticks_skipped: u64,
+    /// Targets that a newer one replaced before they were sent.
     pub superseded: u64,
+    /// Lines the device did not answer within the reply timeout.
     pub timed_out: u64,
+    /// Busy replies (E23: the device's buffer was full), after which the stream backed off.
     pub busy_e23: u64,
+    /// Lines the device echoed as unknown commands.
     pub unknown_command: u64,
     /// E22 counted by the twin when it mirrors a real arm.
     pub twin_rejected_e22: Option<u64>,
+    /// What the safe stop at the end of the run did.
     pub stop: StopReport,
+    /// What the arm said about itself at the start.
     pub identity: ArmIdentity,
     /// `clipped_fraction`, `wrist_tool_correlation` (per axis), `amplitude_gain_mean`, `visited_volume_fraction`:
     /// see `retarget::metrics`.
@@ -78,30 +104,41 @@ pub struct RunSummary {
     pub mapping: crate::retarget::metrics::MappingSummary,
     /// `wall` (live: camera, `--realtime`, `--real`) or `simulated` (offline: as fast as the CPU allows).
     pub clock: RunClock,
+    /// Largest frame latency, ms.
     pub latency_ms_max: f64,
     /// Frames with a latency sample (those whose first command was written).
     pub latency_samples: u64,
     /// The smoother's look-ahead, frames (`None` for one that needs the whole stream), and in ms at `source_fps`.
     pub lookahead_frames: Option<u64>,
+    /// The smoother's look-ahead at `source_fps`, ms (0 when it needs the whole stream).
     pub lookahead_ms: f64,
     /// The estimator's compute time per frame (frames with a pose; 0 for inputs that are not estimated), ms:
     /// the part of `latency_ms_*` beyond the look-ahead that the model itself takes.
     pub estimate_ms_p50: f64,
+    /// 95th percentile of the estimator's compute time per frame, ms.
     pub estimate_ms_p95: f64,
+    /// The source's nominal frame rate (30 when it states none), frames per second.
     pub source_fps: f64,
+    /// The smoother's name, or `none`.
     pub smoother: String,
     /// Live sources: frames a newer one replaced before the estimator got to them.
     pub frames_dropped: u64,
     /// Commands produced while the source was still delivering (before its end).
     pub commands_while_live: u64,
+    /// Wall time of the stream, s (see above).
     pub wall_s: f64,
+    /// Wall time of the whole run, s (see above).
     pub total_wall_s: f64,
     /// Live safety: stalls (no new frame for `live.stall_ms`), seconds held in them, whether one ended the run
     /// (slow stop and home), returns home because nobody was in the picture, and the source's failure if any.
     pub source_stalls: u64,
+    /// Time held in stalls, s.
     pub stall_held_s: f64,
+    /// Whether a stall ended the run.
     pub stall_stopped: bool,
+    /// Returns home because nobody was in the picture.
     pub lost_person_homes: u64,
+    /// The source's failure in words, if it failed.
     pub source_failure: Option<String>,
     /// Moves the device refused for their path through the dead zone (E26).
     pub rejected_e26: u64,
@@ -117,8 +154,10 @@ pub struct RunSummary {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RunClock {
+    /// Simulated time (offline, as fast as the CPU allows).
     #[default]
     Simulated,
+    /// The wall clock (live: camera, `--realtime`, `--real`).
     Wall,
 }
 
@@ -156,8 +195,11 @@ impl RunSummary {
 /// One tracking sample: where the twin's tool was one tick after a move was sent.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackingSample {
+    /// Pipeline time of the sample since the run started, s.
     pub t_s: f64,
+    /// The move's target, robot frame, mm.
     pub target_in_robot_mm: Vector3<f64>,
+    /// The twin's tool, robot frame, mm.
     pub tool_in_robot_mm: Vector3<f64>,
     /// The mapped wrist of the tick that sent the move, when it was reachable (not clipped): what the person
     /// asked for, before the speed limit.
@@ -165,6 +207,7 @@ pub struct TrackingSample {
 }
 
 impl TrackingSample {
+    /// Distance from the tool to the move's target, mm.
     pub fn error_mm(&self) -> f64 {
         (self.tool_in_robot_mm - self.target_in_robot_mm).norm()
     }
@@ -179,12 +222,15 @@ impl TrackingSample {
 /// What one command tick saw and did, handed to an observer (a recording) when one is attached; built only then.
 #[derive(Debug, Clone)]
 pub struct TickReport {
+    /// The tick's number, from 0.
     pub tick: u64,
     /// Pipeline time of the tick since the run started, s.
     pub t_s: f64,
     /// The motion frame this tick took, and that frame when it had a pose.
     pub frame_index: usize,
+    /// The frame's pose, human frame (`None` where it had none).
     pub frame: Option<HumanFrame>,
+    /// What the retargeter computed this tick.
     pub retarget: Tick,
     /// The move target sent this tick, robot frame, mm.
     pub move_in_robot_mm: Option<Vector3<f64>>,
@@ -224,8 +270,11 @@ pub const SUMMARY_KEYS: [&str; 17] = [
 /// Everything a run produced.
 #[derive(Debug)]
 pub struct RunOutcome {
+    /// The run summary.
     pub summary: RunSummary,
+    /// The tracking samples, in time order.
     pub tracking: Vec<TrackingSample>,
+    /// The retargeter's counters over the run.
     pub retarget: RetargetStats,
     /// The error that ended the run early, if one did (the summary's `end` says it in words).
     pub error: Option<SessionError>,

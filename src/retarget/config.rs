@@ -120,6 +120,7 @@ pub enum WristMode {
     Fixed,
 }
 
+/// How the wrist servo follows the hand (`[retarget.wrist]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WristConfig {
@@ -300,19 +301,35 @@ impl Default for RetargetConfig {
 #[derive(Debug, thiserror::Error, PartialEq)]
 #[non_exhaustive]
 pub enum ConfigError {
+    /// A setting lies outside its allowed range.
     #[error("retarget.{key} = {value} is out of range: it must lie in [{min}, {max}]")]
     OutOfRange {
+        /// The setting's key in the `[retarget]` table.
         key: &'static str,
+        /// The value given.
         value: f64,
+        /// The smallest allowed value.
         min: f64,
+        /// The largest allowed value.
         max: f64,
     },
+    /// The calibration matrix `calibration.robot_from_human` has a non-finite entry or is singular.
     #[error("retarget.calibration.robot_from_human matrix is not usable: {reason}")]
-    BadMatrix { reason: &'static str },
+    BadMatrix {
+        /// What is wrong with the matrix, in words.
+        reason: &'static str,
+    },
+    /// The uncertainty's hold threshold is not above its slow threshold.
     #[error(
         "retarget.uncertainty.hold_trace_m2 ({hold}) must be larger than slow_trace_m2 ({slow})"
     )]
-    UncertaintyOrder { slow: f64, hold: f64 },
+    UncertaintyOrder {
+        /// The configured `uncertainty.slow_trace_m2`, m².
+        slow: f64,
+        /// The configured `uncertainty.hold_trace_m2`, m².
+        hold: f64,
+    },
+    /// No workspace ellipsoid fits the reachable set with these settings.
     #[error(transparent)]
     Workspace(#[from] super::workspace::WorkspaceError),
 }

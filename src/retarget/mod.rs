@@ -44,6 +44,7 @@ const CATCH_UP: f64 = 1.25;
 /// What the estimator knows about one frame.
 #[derive(Debug, Clone, Copy)]
 pub struct ArmObservation<'a> {
+    /// The joint positions, human frame, m.
     pub joints_in_human: &'a Pose,
     /// Filtered per-joint covariance, human frame, m²; `None` when the source has none (then the arm is trusted).
     pub covariance_in_human_m2: Option<&'a [Matrix3<f64>; JOINT_COUNT]>,
@@ -52,6 +53,7 @@ pub struct ArmObservation<'a> {
 /// One command for the arm: where the tool goes and how the wrist servo stands.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmTarget {
+    /// Where the tool goes, robot frame, mm.
     pub position_in_robot_mm: Vector3<f64>,
     /// Feedrate for the move: the step length over one tick, mm/min.
     pub feedrate_mm_min: f64,
@@ -83,6 +85,7 @@ impl ArmTarget {
     }
 }
 
+/// What a tick did: moved towards the goal, or why it held.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum TickState {
@@ -103,6 +106,7 @@ pub enum TickState {
 /// What one tick produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tick {
+    /// What the tick did.
     pub state: TickState,
     /// The command to send, if any.
     pub command: Option<ArmTarget>,
@@ -126,13 +130,21 @@ pub struct Tick {
 /// Counters over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RetargetStats {
+    /// Ticks in all.
     pub ticks: u64,
+    /// Ticks whose observation had a pose.
     pub ticks_with_pose: u64,
+    /// Ticks whose mapped wrist was outside the reachable set and was projected onto it.
     pub clipped: u64,
+    /// Ticks that produced a command.
     pub commands: u64,
+    /// Ticks held because the arm joints' covariance was at or above the hold threshold.
     pub held_uncertain: u64,
+    /// Ticks slowed down (but not held) by the covariance.
     pub slowed: u64,
+    /// Ticks whose pose had non-finite or degenerate arm joints.
     pub invalid_pose: u64,
+    /// Ticks held because no reachable point within the step limit was found.
     pub held_unreachable: u64,
 }
 
@@ -185,14 +197,17 @@ impl<R: ReachableSet> Retargeter<R> {
         })
     }
 
+    /// The settings it was built with.
     pub fn config(&self) -> &RetargetConfig {
         &self.config
     }
 
+    /// The reachable set it projects onto.
     pub fn reach(&self) -> &R {
         &self.reach
     }
 
+    /// The counters so far.
     pub fn stats(&self) -> RetargetStats {
         self.stats
     }
@@ -202,6 +217,7 @@ impl<R: ReachableSet> Retargeter<R> {
         self.commanded_in_robot_mm
     }
 
+    /// The last commanded wrist servo angle, degrees.
     pub fn commanded_wrist_deg(&self) -> u8 {
         self.commanded_wrist_deg
     }

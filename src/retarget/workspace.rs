@@ -34,16 +34,23 @@ pub struct Workspace {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum WorkspaceError {
+    /// Not even the smallest ellipsoid around the seed point fits the reachable set with the margin, above the
+    /// floor.
     #[error(
         "the arm's reachable set has no room for the workspace mapping: nothing near ({x:.0}, {y:.0}, {z:.0}) mm is \
          reachable {margin_mm} mm from its boundary and above the tool height floor {floor_mm} mm \
          (retarget.boundary_margin_mm, retarget.min_tool_height_mm, retarget.home_in_robot_mm)"
     )]
     NoRoom {
+        /// The seed point's x (`retarget.home_in_robot_mm` for the retargeter), robot frame, mm.
         x: f64,
+        /// The seed point's y, robot frame, mm.
         y: f64,
+        /// The seed point's z, robot frame, mm.
         z: f64,
+        /// The distance kept from the reachable set's boundary, mm.
         margin_mm: f64,
+        /// The lowest tool height allowed, mm.
         floor_mm: f64,
     },
 }
