@@ -10,12 +10,16 @@ use super::kinematics::{EndEffector, JointAngles, Kinematics};
 /// A stepper joint addressed by `G2202 N<0-2>` (the wrist servo is N3, see [`ArmCommand::Wrist`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ArmJoint {
+    /// The base rotation (B, firmware joint 0).
     Base,
+    /// The lower arm (L, firmware joint 1).
     Lower,
+    /// The upper arm (R, firmware joint 2).
     Upper,
 }
 
 impl ArmJoint {
+    /// The joint's `N` value in `G2202`.
     pub fn firmware_index(self) -> u8 {
         match self {
             ArmJoint::Base => 0,
@@ -28,14 +32,20 @@ impl ArmJoint {
 /// What `P2201`–`P2205` ask for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum DeviceInfo {
+    /// `P2201`: the device name.
     Name,
+    /// `P2202`: the hardware version.
     Hardware,
+    /// `P2203`: the firmware version.
     Firmware,
+    /// `P2204`: the API version.
     Api,
+    /// `P2205`: the device's unique id.
     UniqueId,
 }
 
 impl DeviceInfo {
+    /// The number of the `P` query that asks for this.
     pub fn query_code(self) -> u16 {
         match self {
             DeviceInfo::Name => 2201,
@@ -53,33 +63,50 @@ impl DeviceInfo {
 pub enum ArmCommand {
     /// `G0 X Y Z F`: straight-line move of the tool point.
     MoveTo {
+        /// Where the tool point goes, robot frame, mm.
         target_mm: Vector3<f64>,
+        /// The `F` word, mm/min (the firmware's planner runs it as F/60 deg/s along the joint path).
         feedrate_mm_per_min: f64,
     },
     /// `G2201 S R H F`: move given as stretch, base rotation and height.
     MoveToPolar {
+        /// `S`: distance of the tool point from the base axis, mm.
         stretch_mm: f64,
+        /// `R`: base rotation, degrees (90 = straight ahead along x).
         rotation_deg: f64,
+        /// `H`: height of the tool point, mm.
         height_mm: f64,
+        /// The `F` word, mm/min (the firmware's planner runs it as F/60 deg/s along the joint path).
         feedrate_mm_per_min: f64,
     },
     /// `G2204 X Y Z F`: move relative to the last commanded position.
     MoveRelative {
+        /// Offset from the last commanded position, robot frame, mm.
         delta_mm: Vector3<f64>,
+        /// The `F` word, mm/min (the firmware's planner runs it as F/60 deg/s along the joint path).
         feedrate_mm_per_min: f64,
     },
     /// `G2202 N<0-2> V F`: one stepper joint to an angle (feedrate in degrees per minute).
     Joint {
+        /// The joint to move.
         joint: ArmJoint,
+        /// `V`: the joint's target angle, firmware degrees.
         angle_deg: f64,
+        /// `F`: speed along the joint path, degrees per minute.
         feedrate_deg_per_min: f64,
     },
     /// `G2202 N3 V`: the wrist servo, integer degrees 0–180 (90 = centred).
-    Wrist { angle_deg: f64 },
+    Wrist {
+        /// Servo angle, degrees; rounded to an integer when encoded.
+        angle_deg: f64,
+    },
     /// `G2203`: wait until motion ends.
     WaitForMotion,
     /// `G2004 P<ms>`.
-    Dwell { duration_ms: u32 },
+    Dwell {
+        /// How long to wait, ms.
+        duration_ms: u32,
+    },
     /// `M17`.
     Attach,
     /// `M2019`.
@@ -89,19 +116,37 @@ pub enum ArmCommand {
     /// `M2400 S<mode>`.
     SetMode(EndEffector),
     /// `M2120 V<s>`: report the position every `interval_s` seconds; 0 stops the reports.
-    SetReporting { interval_s: f64 },
+    SetReporting {
+        /// Seconds between reports; 0 turns them off.
+        interval_s: f64,
+    },
     /// `M2231 V0/1`.
-    SetPump { on: bool },
+    SetPump {
+        /// `true` turns the pump on (V1), `false` off (V0).
+        on: bool,
+    },
     /// `M2232 V0/1`.
-    SetGripper { on: bool },
+    SetGripper {
+        /// `true` closes the gripper (V1), `false` opens it (V0).
+        on: bool,
+    },
     /// `M2200`: is the arm moving?
     QueryMoving,
     /// `M2222 X Y Z P0`: can the arm reach this point?
-    QueryReachable { target_mm: Vector3<f64> },
+    QueryReachable {
+        /// The point to test, robot frame, mm.
+        target_mm: Vector3<f64>,
+    },
     /// `M2220 X Y Z`: the firmware's inverse kinematics.
-    SolveInverse { target_mm: Vector3<f64> },
+    SolveInverse {
+        /// The tool point to solve for, robot frame, mm.
+        target_mm: Vector3<f64>,
+    },
     /// `M2221 B L R`: the firmware's forward kinematics.
-    SolveForward { joints: JointAngles },
+    SolveForward {
+        /// The joint angles to solve for (B, L, R).
+        joints: JointAngles,
+    },
     /// `P2200`: joint angles.
     QueryAngles,
     /// `P2220`: the last commanded position.
@@ -116,18 +161,28 @@ pub enum ArmCommand {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum EncodeError {
+    /// A number of the command is NaN or infinite.
     #[error("{field} of {command} is not a finite number ({value})")]
     NotFinite {
+        /// The command's G-code word, e.g. `G0`.
         command: &'static str,
+        /// The parameter, e.g. `x` or `feedrate`.
         field: &'static str,
+        /// The value given.
         value: f64,
     },
+    /// A number of the command lies outside what the firmware takes.
     #[error("{field} of {command} is {value}, outside [{min}, {max}]")]
     OutOfRange {
+        /// The command's G-code word, e.g. `G0`.
         command: &'static str,
+        /// The parameter, e.g. `angle` or `feedrate`.
         field: &'static str,
+        /// The value given.
         value: f64,
+        /// Smallest value allowed.
         min: f64,
+        /// Largest value allowed.
         max: f64,
     },
 }
@@ -343,10 +398,12 @@ pub enum ErrorCode {
     Routine,
     /// E27 (v4).
     Enable,
+    /// Any other code, by its number.
     Other(u16),
 }
 
 impl ErrorCode {
+    /// The code for the number after `E` (numbers it does not know become [`ErrorCode::Other`]).
     pub fn from_number(code: u16) -> Self {
         match code {
             20 => ErrorCode::Unsupported,
@@ -361,6 +418,7 @@ impl ErrorCode {
         }
     }
 
+    /// The number after `E`.
     pub fn number(self) -> u16 {
         match self {
             ErrorCode::Unsupported => 20,
@@ -388,7 +446,9 @@ impl ErrorCode {
 /// The `@3` position report: tool point (mm) and wrist servo angle (degrees).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PositionReport {
+    /// The tool point, robot frame, mm.
     pub position_mm: Vector3<f64>,
+    /// The wrist servo angle, degrees (NaN when the report has no `R`).
     pub wrist_deg: f64,
 }
 
@@ -397,21 +457,38 @@ pub struct PositionReport {
 #[non_exhaustive]
 pub enum Reply {
     /// `$n ok <payload>` or `ok <payload>`.
-    Ok { id: Option<u32>, payload: String },
+    Ok {
+        /// The `$n` id, if the line had one.
+        id: Option<u32>,
+        /// What follows `ok` (empty if nothing).
+        payload: String,
+    },
     /// `$n E22 …`, `E22 …`, or an `ok` whose payload starts with an error code (`ok E22`), which some firmware
     /// sends for an unreachable move and which is a rejection all the same (`via_ok` tells which form came).
     Error {
+        /// The `$n` id, if the line had one.
         id: Option<u32>,
+        /// The error code.
         code: ErrorCode,
+        /// What follows the error code.
         payload: String,
+        /// Whether the error came as `ok E..`.
         via_ok: bool,
     },
     /// `echo:Unknown command: "…"`; the firmware sends no `$` line after it.
-    UnknownCommand { command: String },
+    UnknownCommand {
+        /// The command as the firmware echoed it, without the quotes.
+        command: String,
+    },
     /// `@3 X.. Y.. Z.. R..`.
     Position(PositionReport),
     /// Any other `@n …` report (buttons, power, limit switch, temperature, motion stopped).
-    Event { kind: u16, payload: String },
+    Event {
+        /// The report number `n`.
+        kind: u16,
+        /// What follows `@n`.
+        payload: String,
+    },
     /// Anything else (start-up banners, noise), kept as text.
     Other(String),
 }

@@ -20,12 +20,16 @@ use serde::{Deserialize, Serialize};
 /// The firmware's three stepper angles, in degrees: B (base), L (lower arm), R (upper arm).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct JointAngles {
+    /// B: base rotation, degrees (90° points along +x).
     pub base_deg: f64,
+    /// L: the lower arm's angle above the horizontal, degrees.
     pub lower_deg: f64,
+    /// R: the upper arm's angle below the horizontal, degrees.
     pub upper_deg: f64,
 }
 
 impl JointAngles {
+    /// Angles from B, L and R, degrees.
     pub const fn new(base_deg: f64, lower_deg: f64, upper_deg: f64) -> Self {
         Self {
             base_deg,
@@ -34,6 +38,7 @@ impl JointAngles {
         }
     }
 
+    /// Whether all three angles are finite numbers.
     pub fn is_finite(&self) -> bool {
         self.base_deg.is_finite() && self.lower_deg.is_finite() && self.upper_deg.is_finite()
     }
@@ -46,12 +51,16 @@ pub enum EndEffector {
     /// Suction cup or gripper (firmware mode 0).
     #[default]
     Normal,
+    /// Laser (firmware mode 1).
     Laser,
+    /// 3D-printing head (firmware mode 2).
     Printing3d,
+    /// Pen (firmware mode 3).
     Pen,
 }
 
 impl EndEffector {
+    /// The four modes, in firmware-mode order.
     pub const ALL: [EndEffector; 4] = [
         EndEffector::Normal,
         EndEffector::Laser,
@@ -89,6 +98,7 @@ impl EndEffector {
         }
     }
 
+    /// The mode for an `M2400` `S` value; `None` for a value the firmware does not know.
     pub fn from_firmware_mode(mode: u8) -> Option<Self> {
         Self::ALL.into_iter().find(|e| e.firmware_mode() == mode)
     }
@@ -98,21 +108,41 @@ impl EndEffector {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ReachError {
+    /// A joint angle, or L + R, lies outside its limits.
     #[error("joint {joint} at {position:.3}° is outside its limits [{min}°, {max}°]")]
     OutOfLimit {
+        /// Which limit: `base`, `lower`, `upper` or `lower+upper`.
         joint: &'static str,
+        /// The angle, degrees.
         position: f64,
+        /// Lower limit, degrees.
         min: f64,
+        /// Upper limit, degrees.
         max: f64,
     },
+    /// The target lies in the inner dead zone around the base.
     #[error(
         "target is inside the inner dead zone: reach beyond the front offset {reach_mm:.2} mm < {radius_mm:.2} mm"
     )]
-    DeadZone { reach_mm: f64, radius_mm: f64 },
+    DeadZone {
+        /// The target's stretch beyond the end effector's front offset, mm.
+        reach_mm: f64,
+        /// The dead zone's radius at the target's flange height, mm.
+        radius_mm: f64,
+    },
+    /// The two arm links cannot span the distance to the target.
     #[error(
         "no arm configuration reaches ({x:.2}, {y:.2}, {z:.2}) mm: it is beyond the arm's length"
     )]
-    NoSolution { x: f64, y: f64, z: f64 },
+    NoSolution {
+        /// Target x, mm.
+        x: f64,
+        /// Target y, mm.
+        y: f64,
+        /// Target z, mm.
+        z: f64,
+    },
+    /// A coordinate or angle is NaN or infinite.
     #[error("target or joint angle is not a finite number")]
     NotFinite,
 }
@@ -120,6 +150,7 @@ pub enum ReachError {
 /// The firmware kinematics for one end-effector mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Kinematics {
+    /// The end-effector mode whose offsets apply.
     pub effector: EndEffector,
 }
 
@@ -131,11 +162,16 @@ impl Kinematics {
     pub const SHOULDER_HEIGHT_MM: f64 = 106.6;
     /// Forward offset of the shoulder axis from the base axis.
     pub const SHOULDER_FORWARD_MM: f64 = 13.2;
+    /// Length of the lower arm, shoulder axis to elbow axis, mm.
     pub const LOWER_ARM_MM: f64 = 142.07;
+    /// Length of the upper arm, elbow axis to flange pivot, mm.
     pub const UPPER_ARM_MM: f64 = 158.81;
 
+    /// Limits of B, degrees.
     pub const BASE_LIMITS_DEG: (f64, f64) = (0.0, 180.0);
+    /// Limits of L, degrees.
     pub const LOWER_LIMITS_DEG: (f64, f64) = (0.0, 135.6);
+    /// Limits of R, degrees.
     pub const UPPER_LIMITS_DEG: (f64, f64) = (0.0, 119.9);
     /// Limits on L + R: the elbow can neither fold nor straighten completely.
     pub const LOWER_PLUS_UPPER_LIMITS_DEG: (f64, f64) = (29.0, 170.0);
@@ -165,6 +201,7 @@ impl Kinematics {
     const SPEED_SAMPLE_STEP_MM: f64 = 1.0;
     const SPEED_SAMPLES_MAX: f64 = 64.0;
 
+    /// The kinematics of `effector`'s mode.
     pub const fn new(effector: EndEffector) -> Self {
         Self { effector }
     }
@@ -205,6 +242,7 @@ impl Kinematics {
         })
     }
 
+    /// The firmware's joint-limit check alone: B, L, R and L + R each within its limits.
     pub fn check_limits(&self, joints: &JointAngles) -> Result<(), ReachError> {
         if !joints.is_finite() {
             return Err(ReachError::NotFinite);

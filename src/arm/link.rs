@@ -13,13 +13,28 @@ use crate::arm::safety::CheckedLine;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SinkError {
+    /// The port could not be opened.
     #[error("serial port {port} could not be opened: {reason}")]
-    Open { port: String, reason: String },
+    Open {
+        /// The port's name.
+        port: String,
+        /// Why, in words (missing, busy, no permission).
+        reason: String,
+    },
+    /// Writing to or reading from the port failed, or it reached end of file.
     #[error("serial port {port} was disconnected ({reason}); the cable may have been pulled")]
-    Disconnected { port: String, reason: String },
+    Disconnected {
+        /// The port's name.
+        port: String,
+        /// The I/O error, in words.
+        reason: String,
+    },
+    /// The command log could not be created or written.
     #[error("command log {path} could not be written: {source}")]
     Log {
+        /// The log's path (its final name, not the `.partial` file).
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
@@ -88,6 +103,7 @@ pub trait LineDevice {
     fn max_queue_wait_s(&self) -> Option<f64> {
         None
     }
+    /// Starts [`Self::max_queue_wait_s`] afresh.
     fn reset_max_queue_wait(&mut self) {}
     /// Whether lines wait to be read or run, or the arm moves.
     fn is_busy(&self) -> bool {
@@ -130,7 +146,9 @@ impl<P: Plant> LineDevice for Emulator<P> {
 /// One sample of the simulated tool.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ToolSample {
+    /// Pipeline time, s.
     pub t_s: f64,
+    /// Tool position, robot frame, mm.
     pub tool_in_robot_mm: [f64; 3],
 }
 
@@ -164,6 +182,7 @@ const MAX_ADVANCE_S: f64 = 0.01;
 pub const SPEED_WINDOW_S: f64 = 0.02;
 
 impl<D: LineDevice> EmulatorSink<D> {
+    /// A sink for `device`, at time 0, nothing recorded yet.
     pub fn new(device: D) -> Self {
         EmulatorSink {
             device,
@@ -203,6 +222,7 @@ impl<D: LineDevice> EmulatorSink<D> {
         }
     }
 
+    /// The emulated device.
     pub fn device(&self) -> &D {
         &self.device
     }
@@ -336,6 +356,7 @@ impl SerialSink {
         }
     }
 
+    /// The port's name, as given when it was opened.
     pub fn port_name(&self) -> &str {
         &self.port_name
     }
@@ -449,6 +470,7 @@ impl Drop for RecorderSink {
 }
 
 impl RecorderSink {
+    /// Starts a log for `path`, written to `<path>.partial` until [`Sink::finish`] renames it.
     pub fn create(path: &Path) -> Result<Self, SinkError> {
         let mut partial = path.as_os_str().to_owned();
         partial.push(".partial");
@@ -465,6 +487,7 @@ impl RecorderSink {
         })
     }
 
+    /// Where the log goes once finished.
     pub fn path(&self) -> &Path {
         &self.path
     }

@@ -70,49 +70,95 @@ impl SafetyLimits {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum SafetyViolation {
+    /// The line holds a byte outside printable ASCII (a newline, a control byte).
     #[error("`{line}` contains byte 0x{byte:02x}; one line must be one printable command")]
-    NotOneLine { line: String, byte: u8 },
+    NotOneLine {
+        /// The line, escaped.
+        line: String,
+        /// The first byte not allowed.
+        byte: u8,
+    },
+    /// A coordinate or the feedrate of a move is missing or not a finite number.
     #[error("`{line}`: {field} is missing or not a finite number")]
-    NotFinite { line: String, field: char },
+    NotFinite {
+        /// The line.
+        line: String,
+        /// The letter of the parameter (`X`, `Y`, `Z` or `F`).
+        field: char,
+    },
+    /// The target is outside what the firmware accepts, or the straight path to it crosses the dead zone.
     #[error("`{line}`: target X{x} Y{y} Z{z} is not reachable ({reason})")]
     Unreachable {
+        /// The line.
         line: String,
+        /// Target x, robot frame, mm.
         x: f64,
+        /// Target y, robot frame, mm.
         y: f64,
+        /// Target z, robot frame, mm.
         z: f64,
+        /// Why the kinematics refuse it.
         reason: String,
     },
+    /// A fast move steps farther than the speed bound allows for the time since the previous move.
     #[error(
         "`{line}`: a step of {step_mm:.1} mm after {dt_s:.3} s exceeds the bound {allowed_mm:.1} mm at feedrate \
          {feed_mm_min} (moves longer than that must be slower than {slow_feed_mm_min} mm/min)"
     )]
     StepTooLong {
+        /// The line.
         line: String,
+        /// Distance from the last target passed, mm.
         step_mm: f64,
+        /// Time since that target passed, s.
         dt_s: f64,
+        /// The longest step allowed: the slack plus the speed limit times `dt_s`, mm.
         allowed_mm: f64,
+        /// The line's feedrate, mm/min.
         feed_mm_min: f64,
+        /// Feedrate at or below which a step of any length passes, mm/min.
         slow_feed_mm_min: f64,
     },
+    /// The feedrate is not positive, or above the largest allowed.
     #[error("`{line}`: feedrate {feed_mm_min} mm/min is outside (0, {max_feed_mm_min}]")]
     TooFast {
+        /// The line.
         line: String,
+        /// The line's feedrate, mm/min.
         feed_mm_min: f64,
+        /// The largest feedrate allowed, mm/min.
         max_feed_mm_min: f64,
     },
+    /// At its feedrate the tool would move along the step faster than the speed limit.
     #[error(
         "`{line}`: at this feedrate the tool would move at {tool_speed_mm_s:.1} mm/s along the step, faster than \
          {max_speed_mm_s} mm/s"
     )]
     ToolTooFast {
+        /// The line.
         line: String,
+        /// Tool speed the feedrate gives along the step, mm/s.
         tool_speed_mm_s: f64,
+        /// The speed limit, mm/s.
         max_speed_mm_s: f64,
     },
+    /// `G2202 N3` with an angle that is not an integer in 0–180.
     #[error("`{line}`: wrist angle {angle} is not an integer in 0..=180")]
-    WristOutOfRange { line: String, angle: String },
+    WristOutOfRange {
+        /// The line.
+        line: String,
+        /// The `V` value as written.
+        angle: String,
+    },
+    /// A line the gate cannot check: a polar or single-joint move, a relative move before any absolute one, an
+    /// unknown or empty command, or a command that cannot be encoded.
     #[error("`{line}`: {reason}")]
-    Unchecked { line: String, reason: &'static str },
+    Unchecked {
+        /// The line (for a command that cannot be encoded, the command and the error).
+        line: String,
+        /// Why it cannot be checked.
+        reason: &'static str,
+    },
 }
 
 /// A line the gate let through; the only thing a sink writes. It cannot be built outside this module.
@@ -120,6 +166,7 @@ pub enum SafetyViolation {
 pub struct CheckedLine(String);
 
 impl CheckedLine {
+    /// The line's text.
     pub fn as_str(&self) -> &str {
         &self.0
     }
@@ -134,7 +181,9 @@ impl std::fmt::Display for CheckedLine {
 /// Counters of the gate.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct SafetyStats {
+    /// Lines let through.
     pub passed: u64,
+    /// Lines refused.
     pub refused: u64,
 }
 
@@ -162,6 +211,7 @@ const NON_MOTION: &[&str] = &[
 ];
 
 impl SafetyGate {
+    /// A gate with these limits, for normal mode, no move passed yet.
     pub fn new(limits: SafetyLimits) -> Self {
         SafetyGate {
             limits,
@@ -171,10 +221,12 @@ impl SafetyGate {
         }
     }
 
+    /// The limits it checks against.
     pub fn limits(&self) -> &SafetyLimits {
         &self.limits
     }
 
+    /// How many lines passed and how many were refused.
     pub fn stats(&self) -> SafetyStats {
         self.stats
     }

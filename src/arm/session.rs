@@ -18,13 +18,16 @@ use crate::arm::stream::{CommandStream, Outgoing, StreamConfig, StreamEvent, Str
 
 /// Where the arm must report itself after homing, mm (the reference system's check).
 pub const HOME_WINDOW_X_MM: (f64, f64) = (190.0, 210.0);
+/// The y range of the home window, mm (see [`HOME_WINDOW_X_MM`]).
 pub const HOME_WINDOW_Y_MM: (f64, f64) = (-10.0, 10.0);
+/// The z range of the home window, mm (see [`HOME_WINDOW_X_MM`]).
 pub const HOME_WINDOW_Z_MM: (f64, f64) = (140.0, 160.0);
 
 /// Session settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SessionConfig {
+    /// Flow control of the command stream.
     pub stream: StreamConfig,
     /// Feedrate of the first move home, mm/min. Default 2000.
     pub home_feed_mm_min: f64,
@@ -52,42 +55,73 @@ impl Default for SessionConfig {
     }
 }
 
+/// Why a session could not start or go on.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SessionError {
+    /// The device's link failed.
     #[error(transparent)]
     Link(#[from] SinkError),
+    /// A command could not be written as G-code.
     #[error("a command could not be encoded: {0}")]
     Encode(#[from] EncodeError),
+    /// The device does not answer like a uArm Swift Pro.
     #[error("{device} does not answer like a uArm Swift Pro: {detail}")]
-    NotAUarm { device: String, detail: String },
+    NotAUarm {
+        /// The device, as its sink describes itself.
+        device: String,
+        /// What it answered, or that it stayed silent.
+        detail: String,
+    },
+    /// After homing, the arm reports a position outside the home window.
     #[error(
         "after homing, {device} reports X{x:.1} Y{y:.1} Z{z:.1}, outside the home window \
          x∈(190,210) y∈(−10,10) z∈(140,160)"
     )]
     NotHome {
+        /// The device, as its sink describes itself.
         device: String,
+        /// Reported x, mm.
         x: f64,
+        /// Reported y, mm.
         y: f64,
+        /// Reported z, mm.
         z: f64,
     },
+    /// A command was not answered `ok` (refused, not understood, or given up by the stream).
     #[error("{device} refused `{command}`: {detail}")]
     Refused {
+        /// The device, as its sink describes itself.
         device: String,
+        /// The command's G-code, without id.
         command: String,
+        /// What came instead of the `ok`.
         detail: String,
     },
+    /// A command got no answer within its timeout.
     #[error("{device} did not answer `{command}` within {timeout_s} s")]
     NoAnswer {
+        /// The device, as its sink describes itself.
         device: String,
+        /// The command's G-code, without id.
         command: String,
+        /// The timeout, s.
         timeout_s: f64,
     },
+    /// The arm did not come to rest within the motion timeout.
     #[error("{device} kept moving for more than {timeout_s} s")]
-    StillMoving { device: String, timeout_s: f64 },
+    StillMoving {
+        /// The device, as its sink describes itself.
+        device: String,
+        /// The timeout, s.
+        timeout_s: f64,
+    },
+    /// The safety gate refused a line; it was not sent.
     #[error("the safety gate refused a line for {device}, nothing was sent: {violation}")]
     Unsafe {
+        /// The device, as its sink describes itself.
         device: String,
+        /// What the gate found.
         violation: SafetyViolation,
     },
 }
@@ -96,22 +130,31 @@ pub enum SessionError {
 #[derive(Debug, Clone, Copy)]
 pub enum Clock {
     /// Offline: time is whatever the caller says; the twin is stepped to it.
-    Simulated { now_s: f64 },
+    Simulated {
+        /// The current time, s.
+        now_s: f64,
+    },
     /// A real device: seconds since `start`.
-    Wall { start: Instant },
+    Wall {
+        /// When the clock started.
+        start: Instant,
+    },
 }
 
 impl Clock {
+    /// A simulated clock at 0 s.
     pub fn simulated() -> Self {
         Clock::Simulated { now_s: 0.0 }
     }
 
+    /// A wall clock that starts now.
     pub fn wall() -> Self {
         Clock::Wall {
             start: Instant::now(),
         }
     }
 
+    /// Seconds since the clock's origin.
     pub fn now_s(&self) -> f64 {
         match self {
             Clock::Simulated { now_s } => *now_s,
@@ -119,6 +162,7 @@ impl Clock {
         }
     }
 
+    /// Whether this is a simulated clock.
     pub fn is_simulated(&self) -> bool {
         matches!(self, Clock::Simulated { .. })
     }
@@ -140,9 +184,13 @@ impl Clock {
 /// What the arm said about itself.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct ArmIdentity {
+    /// The firmware version (`P2203`).
     pub firmware: String,
+    /// The API version (`P2204`).
     pub api_version: String,
+    /// The device's unique id (`P2205`).
     pub device_id: String,
+    /// Where the arm reported itself after homing (`P2220`), robot frame, mm.
     pub home_reported_mm: [f64; 3],
 }
 
@@ -151,9 +199,12 @@ pub struct ArmIdentity {
 #[serde(rename_all = "snake_case")]
 #[non_exhaustive]
 pub enum EndReason {
+    /// The stream ran to its end.
     #[default]
     Finished,
+    /// The user interrupted it (Ctrl-C).
     Interrupted,
+    /// An error ended it; the message says which.
     Error(String),
 }
 
@@ -162,7 +213,9 @@ pub enum EndReason {
 pub struct StopReport {
     /// Targets still queued that were dropped instead of sent.
     pub dropped_queued: usize,
+    /// Whether the quick stop (`M2000`) was sent and answered `ok`.
     pub quick_stop_sent: bool,
+    /// Whether the arm got home and came to rest.
     pub returned_home: bool,
     /// Problems during the stop (it goes on after each).
     pub problems: Vec<String>,
@@ -176,6 +229,7 @@ pub const EVENT_HISTORY: usize = 4096;
 /// Step of the simulated clock while waiting for an answer, s.
 const SIM_WAIT_STEP_S: f64 = 0.01;
 
+/// A session with the arm: the primary device, mirrors that get every line, the clock and the safety gate.
 pub struct Session {
     config: SessionConfig,
     primary: Box<dyn Sink>,
@@ -229,18 +283,22 @@ impl Session {
         }
     }
 
+    /// The session's clock.
     pub fn clock(&self) -> &Clock {
         &self.clock
     }
 
+    /// The session's clock, mutably (to move simulated time).
     pub fn clock_mut(&mut self) -> &mut Clock {
         &mut self.clock
     }
 
+    /// The primary device's description, for messages.
     pub fn device(&self) -> String {
         self.primary.describe()
     }
 
+    /// What the arm said about itself at start-up (empty before [`Self::start`]).
     pub fn info(&self) -> &ArmIdentity {
         &self.info
     }

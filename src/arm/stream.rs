@@ -87,55 +87,105 @@ pub const MAX_ID: u32 = 9999;
 pub enum StreamEvent {
     /// `$n ok payload`.
     Acked {
+        /// The line's id.
         id: u32,
+        /// The command without its id.
         command: String,
+        /// What followed `ok`.
         payload: String,
+        /// Time from sending to the answer, s.
         latency_s: f64,
     },
     /// `$n E22` or `$n ok E22`: the firmware refused an unreachable target; `$n ok E26`: it refused the straight
     /// path to it (through the dead zone). Either way the arm did not move and the stream goes on.
     Rejected {
+        /// The line's id.
         id: u32,
+        /// The command without its id.
         command: String,
+        /// E22 (unreachable) or E26 (path through the dead zone).
         code: ErrorCode,
     },
     /// `$n E23`: the firmware queue was full; the command goes back into the queue unless a newer target
     /// replaced it, and sending pauses for the back-off.
-    Busy { id: u32, command: String },
+    Busy {
+        /// The line's id.
+        id: u32,
+        /// The command without its id.
+        command: String,
+    },
     /// `$n E<code>` other than 22/23.
     Failed {
+        /// The line's id.
         id: u32,
+        /// The command without its id.
         command: String,
+        /// The error number.
         code: u32,
+        /// What followed the code.
         payload: String,
     },
     /// `echo:Unknown command: "..."`: the firmware did not understand a line we sent. Always a bug on our side.
-    UnknownCommand { id: Option<u32>, echoed: String },
+    UnknownCommand {
+        /// The id of the line in flight it was matched to (the one whose text it echoes, else the oldest), if any.
+        id: Option<u32>,
+        /// The command as the firmware echoed it.
+        echoed: String,
+    },
     /// No reply within the timeout.
-    TimedOut { id: u32, command: String },
+    TimedOut {
+        /// The line's id.
+        id: u32,
+        /// The command without its id.
+        command: String,
+    },
     /// `@3 X Y Z R`: the arm's reported position.
-    Position { x: f64, y: f64, z: f64, r: f64 },
+    Position {
+        /// Tool x, robot frame, mm.
+        x: f64,
+        /// Tool y, robot frame, mm.
+        y: f64,
+        /// Tool z, robot frame, mm.
+        z: f64,
+        /// Wrist servo angle, degrees (NaN if the report had none).
+        r: f64,
+    },
     /// A reply whose id matches nothing in flight (a late reply after a timeout, say).
-    Stray { line: String },
+    Stray {
+        /// The line as received, trimmed.
+        line: String,
+    },
     /// Anything else the arm printed (banners, other reports).
-    Other { line: String },
+    Other {
+        /// The line as received, trimmed.
+        line: String,
+    },
 }
 
 /// Counters over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct StreamStats {
+    /// Commands queued, and lines tracked for a mirror.
     pub submitted: u64,
     /// Targets that a newer one replaced before they were sent.
     pub superseded: u64,
+    /// Lines handed out to send (less those withdrawn).
     pub sent: u64,
+    /// Lines answered `ok`.
     pub acked: u64,
+    /// Moves refused as unreachable (E22).
     pub rejected_e22: u64,
     /// Moves refused for their path through the dead zone (`ok E26`).
     pub rejected_e26: u64,
+    /// E23 answers (firmware queue full).
     pub busy_e23: u64,
+    /// Other error answers.
     pub failed: u64,
+    /// Lines the firmware did not understand.
     pub unknown_command: u64,
+    /// Lines given up unanswered.
     pub timed_out: u64,
+    /// Replies that matched nothing in flight.
     pub stray: u64,
 }
 
@@ -162,7 +212,9 @@ struct InFlight {
 /// One line to write to the link.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outgoing {
+    /// The line's `#n` id.
     pub id: u32,
+    /// The slot it waited in.
     pub slot: Slot,
     /// The command without its id.
     pub body: String,
@@ -174,6 +226,7 @@ pub struct Outgoing {
     pub line: String,
 }
 
+/// The flow control: the queue of commands with its latest-wins slots, the lines in flight, and counters.
 pub struct CommandStream {
     config: StreamConfig,
     next_id: u32,
@@ -184,6 +237,7 @@ pub struct CommandStream {
 }
 
 impl CommandStream {
+    /// An empty stream with these settings; ids start at 1.
     pub fn new(config: StreamConfig) -> Self {
         CommandStream {
             config,
@@ -195,14 +249,17 @@ impl CommandStream {
         }
     }
 
+    /// The counters so far.
     pub fn stats(&self) -> StreamStats {
         self.stats
     }
 
+    /// Lines sent and not answered yet.
     pub fn in_flight(&self) -> usize {
         self.in_flight.len()
     }
 
+    /// Commands waiting to be sent.
     pub fn queued(&self) -> usize {
         self.queue.len()
     }

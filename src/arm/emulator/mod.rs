@@ -49,10 +49,15 @@ use request::{
 /// What `P2201`–`P2205` answer.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct DeviceIdentity {
+    /// `P2201`: the device name.
     pub name: String,
+    /// `P2202`: the hardware version.
     pub hardware: String,
+    /// `P2203`: the firmware version.
     pub firmware: String,
+    /// `P2204`: the API version.
     pub api: String,
+    /// `P2205`: the device's unique id.
     pub unique_id: String,
 }
 
@@ -68,8 +73,10 @@ impl Default for DeviceIdentity {
     }
 }
 
+/// Settings of the emulated firmware.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EmulatorConfig {
+    /// End-effector mode at start; it picks the kinematics and the planner settings (`M2400` changes it).
     pub effector: EndEffector,
     /// Lines the command queue holds, the one being executed included (BUFSIZE).
     pub queue_capacity: usize,
@@ -79,6 +86,7 @@ pub struct EmulatorConfig {
     pub control_period_s: f64,
     /// Feedrate of a move that names none before any `F` was given (the G-code's F).
     pub initial_feedrate_mm_per_min: f64,
+    /// What `P2201`–`P2205` answer.
     pub identity: DeviceIdentity,
 }
 
@@ -98,15 +106,21 @@ impl Default for EmulatorConfig {
 /// How many lines got which answer.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct EmulatorCounters {
+    /// Lines read into the command queue (comments stripped, empty lines not counted).
     pub lines: u64,
+    /// Commands answered with a plain `ok`.
     pub accepted: u64,
+    /// Moves answered `ok` once all their segments entered the planner.
     pub accepted_moves: u64,
+    /// Commands refused with E21 (bad parameters).
     pub rejected_e21: u64,
+    /// Commands refused with E22 (unreachable or out of range).
     pub rejected_e22: u64,
     /// Moves refused because their straight path crosses the dead zone.
     pub rejected_e26: u64,
     /// Always 0: the firmware never sends E23 (kept so that reports keep their shape).
     pub rejected_e23: u64,
+    /// Lines answered `echo:Unknown command`.
     pub unknown: u64,
     /// Queued commands dropped by a quick stop.
     pub discarded: u64,
@@ -122,8 +136,11 @@ pub const MOVE_LOG_LIMIT: usize = 4096;
 /// One accepted move, for checking where the plant ended up.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MoveRecord {
+    /// The line's `#n` id, if it had one.
     pub id: Option<u32>,
+    /// Where the move ends, robot frame, mm.
     pub target_mm: Vector3<f64>,
+    /// The joint angles the firmware solved for that end, firmware degrees.
     pub target_joints: JointAngles,
     /// When its first segment starts executing (emulator time, s; estimated from the plan when it was queued).
     pub start_s: f64,
@@ -266,21 +283,27 @@ impl<P: Plant> Emulator<P> {
         ]
     }
 
+    /// The plant the firmware drives.
     pub fn plant(&self) -> &P {
         &self.plant
     }
+    /// The plant the firmware drives, mutably.
     pub fn plant_mut(&mut self) -> &mut P {
         &mut self.plant
     }
+    /// Gives the plant back, ending the emulator.
     pub fn into_plant(self) -> P {
         self.plant
     }
+    /// The settings it was built with.
     pub fn config(&self) -> &EmulatorConfig {
         &self.config
     }
+    /// The kinematics of the current end-effector mode.
     pub fn kinematics(&self) -> &Kinematics {
         &self.kinematics
     }
+    /// Emulator time: the seconds passed through [`Self::advance`].
     pub fn time_s(&self) -> f64 {
         self.time_s
     }
@@ -288,6 +311,7 @@ impl<P: Plant> Emulator<P> {
     pub fn commanded_joints(&self) -> JointAngles {
         self.setpoint
     }
+    /// The wrist servo angle commanded now, degrees.
     pub fn commanded_wrist_deg(&self) -> f64 {
         self.wrist_deg
     }
@@ -303,15 +327,19 @@ impl<P: Plant> Emulator<P> {
     pub fn unread_lines(&self) -> usize {
         self.input.len()
     }
+    /// Blocks in the planner, the one being executed included.
     pub fn planner_len(&self) -> usize {
         self.planner.len()
     }
+    /// Whether the planner has blocks left or a move is still feeding segments into it.
     pub fn is_moving(&self) -> bool {
         !self.planner.is_empty() || matches!(self.blocker, Some(Blocker::Feeding(_)))
     }
+    /// Whether all three stepper drivers are enabled.
     pub fn is_attached(&self) -> bool {
         self.steppers_enabled.iter().all(|&e| e)
     }
+    /// How many lines got which answer so far.
     pub fn counters(&self) -> &EmulatorCounters {
         &self.counters
     }
@@ -332,6 +360,7 @@ impl<P: Plant> Emulator<P> {
     pub fn max_queue_wait_s(&self) -> f64 {
         self.max_queue_wait_s
     }
+    /// Starts [`Self::max_queue_wait_s`] afresh.
     pub fn reset_max_queue_wait(&mut self) {
         self.max_queue_wait_s = 0.0;
     }

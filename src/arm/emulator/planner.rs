@@ -41,6 +41,7 @@ pub struct PlannerSettings {
     pub acceleration_deg_s2: f64,
     /// Speed change allowed without acceleration on B/L together (`max_xy_jerk`) and on R (`max_z_jerk`), deg/s.
     pub xy_jerk_deg_s: f64,
+    /// Speed change allowed without acceleration on R (`max_z_jerk`), deg/s.
     pub z_jerk_deg_s: f64,
     /// SLOWDOWN's minimum segment time (DEFAULT_MINSEGMENTTIME), s.
     pub min_segment_time_s: f64,
@@ -74,16 +75,6 @@ impl PlannerSettings {
 }
 
 impl PlannerSettings {
-    /// The fastest tool speed, mm/s, that a stream of moves can keep when each move's F is the one that moves
-    /// its tool at that speed (F/60 deg/s times the tool's mm per joint degree, as the host chooses it).
-    ///
-    /// Why: such a move's segments are F/6000 mm of tool travel each, so the look-ahead (the planner's last block
-    /// must end at rest, and a full buffer holds `capacity` blocks) sees (capacity − 1)·F/6000 mm ahead; the tool
-    /// may go no faster than it can brake within that, at the joint acceleration times the same mm per degree.
-    /// With F = 60·v/k (k mm/deg) the condition v² ≤ 2·(a·k)·(capacity − 1)·(60·v/k)/6000 gives
-    /// v ≤ 2·a·(capacity − 1)/[`SEGMENTS_PER_SECOND`], whatever k is: 44 mm/s in normal mode (200 deg/s², 12
-    /// blocks), 5.5 mm/s in the slow modes. A target asked to move faster is followed at √(v_cap·v) at most, and
-    /// falls behind.
     /// The time of one move of `length_deg` along the joint path at `feed_deg_s` from rest to rest: a trapezoid
     /// (or triangle) at the travel acceleration, ignoring the look-ahead cap and the jerk's start speed (which
     /// only make it shorter, or longer for a long move at high F), s.
@@ -98,6 +89,16 @@ impl PlannerSettings {
         }
     }
 
+    /// The fastest tool speed, mm/s, that a stream of moves can keep when each move's F is the one that moves
+    /// its tool at that speed (F/60 deg/s times the tool's mm per joint degree, as the host chooses it).
+    ///
+    /// Why: such a move's segments are F/6000 mm of tool travel each, so the look-ahead (the planner's last block
+    /// must end at rest, and a full buffer holds `capacity` blocks) sees (capacity − 1)·F/6000 mm ahead; the tool
+    /// may go no faster than it can brake within that, at the joint acceleration times the same mm per degree.
+    /// With F = 60·v/k (k mm/deg) the condition v² ≤ 2·(a·k)·(capacity − 1)·(60·v/k)/6000 gives
+    /// v ≤ 2·a·(capacity − 1)/[`SEGMENTS_PER_SECOND`], whatever k is: 44 mm/s in normal mode (200 deg/s², 12
+    /// blocks), 5.5 mm/s in the slow modes. A target asked to move faster is followed at √(v_cap·v) at most, and
+    /// falls behind.
     pub fn streamed_tool_speed_cap_mm_s(&self) -> f64 {
         2.0 * self.acceleration_deg_s2 * self.capacity.saturating_sub(1) as f64
             / SEGMENTS_PER_SECOND
@@ -221,6 +222,7 @@ fn trapezoid(block: &Block, entry: f64, exit: f64, floor_speed: f64) -> Profile 
 /// The planner: blocks in joint space and the one being executed.
 #[derive(Debug, Clone)]
 pub struct JointPlanner {
+    /// The planner's numbers; the firmware changes them with `M2400`, `M204` and `M205`.
     pub settings: PlannerSettings,
     blocks: VecDeque<Block>,
     /// The trapezoid of the block being executed, fixed when it started, and the time spent in it.
@@ -232,6 +234,7 @@ pub struct JointPlanner {
 }
 
 impl JointPlanner {
+    /// An empty planner whose position is `position`.
     pub fn new(settings: PlannerSettings, position: JointAngles) -> Self {
         JointPlanner {
             settings,
@@ -243,14 +246,17 @@ impl JointPlanner {
         }
     }
 
+    /// Blocks in the planner, the one being executed included.
     pub fn len(&self) -> usize {
         self.blocks.len()
     }
 
+    /// Whether no block is planned or running.
     pub fn is_empty(&self) -> bool {
         self.blocks.is_empty()
     }
 
+    /// Whether the planner holds `capacity` blocks (the firmware waits before it adds one).
     pub fn is_full(&self) -> bool {
         self.blocks.len() >= self.settings.capacity
     }
@@ -445,6 +451,7 @@ impl JointPlanner {
     }
 }
 
+/// The joint angles a `fraction` (clamped to 0–1) of the way from `from` to `to`, each joint linearly.
 pub fn lerp_joints(from: &JointAngles, to: &JointAngles, fraction: f64) -> JointAngles {
     let f = fraction.clamp(0.0, 1.0);
     JointAngles::new(

@@ -41,6 +41,7 @@ impl<P: Plant + ?Sized> Plant for Box<P> {
 /// A plant that follows its setpoint instantly (`time_constant_s == 0`) or as a first-order lag.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IdealPlant {
+    /// Time constant of the first-order lag, s; 0 follows the setpoint instantly.
     pub time_constant_s: f64,
     joints: JointAngles,
     wrist_deg: f64,
@@ -50,6 +51,7 @@ pub struct IdealPlant {
 }
 
 impl IdealPlant {
+    /// At `joints` and `wrist_deg`, holding them as its setpoint, attached, lagging by `time_constant_s`.
     pub fn new(joints: JointAngles, wrist_deg: f64, time_constant_s: f64) -> Self {
         Self {
             time_constant_s,
