@@ -7,7 +7,7 @@ use super::Twin;
 use crate::arm::emulator::Plant;
 use crate::arm::kinematics::JointAngles;
 
-/// The name the issue and the emulator's docs use for the twin in its role as a plant.
+/// The name the emulator's docs use for the twin in its role as a plant.
 pub type TwinPlant = Twin;
 
 impl Plant for Twin {

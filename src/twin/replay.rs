@@ -164,7 +164,8 @@ impl Default for ReplaySettings {
     }
 }
 
-/// What a replay found. The first six fields are the report format of issue 4; the rest explain them.
+/// What a replay found. The first six fields are the report that `twin replay --json` has always written; the
+/// rest explain them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ReplayReport {
     /// Lines sent to the emulator.

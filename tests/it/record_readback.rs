@@ -1,7 +1,7 @@
 //! Recordings read back with rerun's own decoder: a known `esfp run --record` must hold these entity paths,
 //! timelines and row counts, and its report folder the plots; the recorder's other inputs (smoothed skeletons with
 //! covariance, video) land where `record::paths` says. Needs the `record` feature
-//! (`cargo test --features record --test record_readback`).
+//! (`cargo test --test it record_readback`).
 #![cfg(feature = "record")]
 
 use std::path::{Path, PathBuf};

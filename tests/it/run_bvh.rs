@@ -1,4 +1,4 @@
-//! The measurement: a clean benchmark clip (Bandai Namco `wave-right-hand`, loaded with the BVH loader,
+//! The measurement of following a clean benchmark clip (Bandai Namco `wave-right-hand`, loaded with the BVH loader,
 //! written as a joint file in the camera frame), the default calibration, through `Motion::from_joints_file` →
 //! retargeter → the firmware emulator driving the MuJoCo twin. The twin's tool must follow the mapped targets
 //! with a mean error ≤ 5 mm; the test prints that error and the share of clipped ticks.

@@ -1,6 +1,6 @@
 //! The soak run (`esfp soak`): a live session through a pseudo-terminal emulator at 30 Hz on a looped benchmark
 //! clip, checked for lost or duplicated commands, memory growth and drift. The normal suite runs 20 simulated
-//! seconds; the 30 minutes are the ignored test (`cargo test --test soak -- --ignored`, a few minutes).
+//! seconds; the 30-minute soak is the ignored test (`cargo test --test it soak -- --ignored`, a few minutes).
 use std::process::Command;
 
 fn soak(minutes: &str) -> serde_json::Value {

@@ -229,9 +229,13 @@ fn the_same_motion_gives_the_same_twin_trajectory_in_process_and_through_a_pseud
     let start_index = first_streamed_move(&local_lines);
     let pty_entries = log_gcode(&pty_log);
     let shift = local_entries[start_index].0 - pty_entries[start_index].0;
-    for (local_entry, pty_entry) in local_entries[start_index..=stop_index]
+    // The quick stop goes out once a slot is free, that is when the device has answered the lines ahead of it,
+    // which the far side does in its own wall time: its time is not compared, only that it comes in order.
+    let last_move = stop_index - 1;
+    assert!(pty_entries[stop_index].1.ends_with("M2000"));
+    for (local_entry, pty_entry) in local_entries[start_index..=last_move]
         .iter()
-        .zip(&pty_entries[start_index..=stop_index])
+        .zip(&pty_entries[start_index..=last_move])
     {
         assert_eq!(local_entry.1, pty_entry.1);
         assert!(
@@ -243,9 +247,9 @@ fn the_same_motion_gives_the_same_twin_trajectory_in_process_and_through_a_pseud
     assert_eq!(remote.summary.rejected_e22, 0);
     assert_eq!(remote.summary.timed_out, 0);
 
-    // The same twin trajectory from the first streamed move to the quick stop (afterwards the wait for the way
-    // home runs in the far side's wall time), with the same shift.
-    let (start_s, stop_s) = (local_entries[start_index].0, local_entries[stop_index].0);
+    // The same twin trajectory from the first streamed move to the last (afterwards the waits for the quick stop
+    // and the way home run in the far side's wall time), with the same shift.
+    let (start_s, stop_s) = (local_entries[start_index].0, local_entries[last_move].0);
     let window = |trajectory: &[(f64, [f64; 3])], shift: f64| -> Vec<(f64, [f64; 3])> {
         trajectory
             .iter()
