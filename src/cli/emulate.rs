@@ -3,16 +3,14 @@
 //! A serial client (the SDK, `esfp run --real /dev/pts/N`, `picocom`) opens the printed slave path and talks to it
 //! as to the arm.
 
-use std::io::{ErrorKind, Read, Write};
-use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::io::Write;
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
+use esfp::arm::emulator::pty::{PtyServer, Traffic};
 use esfp::arm::emulator::{Emulator, EmulatorConfig, IdealPlant, Plant};
 use esfp::arm::kinematics::EndEffector;
 use esfp::twin::{Twin, model};
-use serialport::{SerialPort, TTYPort};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PlantKind {
@@ -62,68 +60,17 @@ fn make_plant(args: &EmulateArgs) -> Result<Box<dyn Plant>> {
 
 pub fn run(args: EmulateArgs) -> Result<()> {
     let plant = make_plant(&args)?;
-    let mut emulator = Emulator::new(plant, EmulatorConfig::default());
     let interrupted = esfp::interrupt::flag()?;
-    // The slave end stays open here too, so that a client closing it does not end the emulator (reads on the
-    // master would fail with EIO while no slave is open).
-    let (mut master, slave) = TTYPort::pair().context("cannot create a pseudo-terminal")?;
-    let slave_path = slave
-        .name()
-        .context("the pseudo-terminal has no slave path")?;
-    master
-        .set_timeout(Duration::from_millis(2))
-        .context("cannot set the pseudo-terminal's read timeout")?;
-    println!("pty: {slave_path}");
+    let mut server = PtyServer::open(Emulator::new(plant, EmulatorConfig::default()))?;
+    println!("pty: {}", server.slave_path());
     std::io::stdout().flush().ok();
-    // A board that just reset greets whoever opens the port.
-    for line in Emulator::<Box<dyn Plant>>::boot_lines() {
-        master
-            .write_all(format!("{line}\n").as_bytes())
-            .with_context(|| format!("writing to {slave_path}"))?;
-    }
-
-    let mut pending = Vec::<u8>::new();
-    let mut buffer = [0u8; 1024];
-    let mut last = Instant::now();
-    while !interrupted.load(Ordering::SeqCst) {
-        let mut output = Vec::new();
-        match master.read(&mut buffer) {
-            Ok(count) => pending.extend_from_slice(&buffer[..count]),
-            Err(error)
-                if matches!(
-                    error.kind(),
-                    ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
-                ) => {}
-            Err(error) => return Err(error).context(format!("reading from {slave_path}")),
-        }
-        while let Some(end) = pending.iter().position(|&b| b == b'\n' || b == b'\r') {
-            let line: Vec<u8> = pending.drain(..=end).collect();
-            let text = String::from_utf8_lossy(&line);
-            let text = text.trim_end_matches(['\n', '\r']);
-            if text.is_empty() {
-                continue;
-            }
-            if args.verbose {
-                eprintln!("> {text}");
-            }
-            output.extend(emulator.receive_line(text));
-        }
-        // A line without an end that keeps growing is noise; the firmware's buffer is far smaller.
-        if pending.len() > 4096 {
-            pending.clear();
-        }
-        let now = Instant::now();
-        output.extend(emulator.advance(now.duration_since(last).as_secs_f64()));
-        last = now;
-        for line in output {
-            if args.verbose {
-                eprintln!("< {line}");
-            }
-            master
-                .write_all(format!("{line}\n").as_bytes())
-                .with_context(|| format!("writing to {slave_path}"))?;
-        }
-    }
+    let verbose = args.verbose;
+    server.serve(interrupted, &mut |traffic| match traffic {
+        Traffic::Received(line) if verbose => eprintln!("> {line}"),
+        Traffic::Sent(line) if verbose => eprintln!("< {line}"),
+        _ => {}
+    })?;
+    let emulator = server.emulator();
     let counters = emulator.counters();
     eprintln!(
         "esfp emulate: interrupted after {:.1} s: {} lines, {} accepted ({} moves), {} E21, {} E22, {} E26, {} lost, {} unknown",
@@ -137,6 +84,5 @@ pub fn run(args: EmulateArgs) -> Result<()> {
         counters.lost_lines,
         counters.unknown
     );
-    drop(slave);
     Ok(())
 }

@@ -30,6 +30,7 @@
 
 pub mod planner;
 mod plant;
+pub mod pty;
 mod request;
 
 use std::collections::VecDeque;
