@@ -311,7 +311,10 @@ impl Config {
         let slow_feed_mm_min = self.session.safety.slow_feed_mm_min;
         for (key, feed_mm_min) in [
             ("session.home_feed_mm_min", self.session.home_feed_mm_min),
-            ("session.return_feed_mm_min", self.session.return_feed_mm_min),
+            (
+                "session.return_feed_mm_min",
+                self.session.return_feed_mm_min,
+            ),
         ] {
             if !(feed_mm_min > 0.0 && feed_mm_min <= slow_feed_mm_min) {
                 return Err(invalid(format!(

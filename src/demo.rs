@@ -17,9 +17,7 @@ use crate::noise::{Profile, corrupt};
 use crate::pipeline::source::{FollowError, follow_in_twin};
 use crate::pipeline::stream::{Hooks, MotionSource, StreamFrame};
 use crate::pipeline::{HumanFrame, Motion, RunConfig, RunSummary, TickReport};
-use crate::record::{
-    RecordError, Recorder, RecorderSettings, SkeletonSource, finish_run,
-};
+use crate::record::{RecordError, Recorder, RecorderSettings, SkeletonSource, finish_run};
 use crate::skeleton::Pose;
 use crate::smooth::{SmoothError, Smoother, by_name};
 

@@ -411,7 +411,8 @@ impl Kinematics {
                 radius = radius.max(r);
             }
         }
-        if !(distance < radius) {
+        // Anything but a clear "closer than the radius" (NaN included) is outside.
+        if distance.partial_cmp(&radius) != Some(std::cmp::Ordering::Less) {
             return true;
         }
         let a = (x2 - x1).powi(2) + (y2 - y1).powi(2);
@@ -436,7 +437,7 @@ impl Kinematics {
         to_mm: &Vector3<f64>,
     ) -> Option<f64> {
         let distance = (to_mm - from_mm).norm();
-        if !(distance > 1e-9) {
+        if distance.is_nan() || distance <= 1e-9 {
             return None;
         }
         // Sub-steps of about 1 mm resolve how the ratio changes along the path (the arm's Jacobian varies over

@@ -258,10 +258,10 @@ fn serve(mut master: TTYPort, shared: Arc<Lockstep>) -> JoinHandle<()> {
                 bytes.extend_from_slice(line.as_bytes());
                 bytes.push(b'\n');
             }
-            if !bytes.is_empty() {
-                if let Err(e) = master.write_all(&bytes).and_then(|()| master.flush()) {
-                    return fail(&shared, format!("pty write: {e}"));
-                }
+            if !bytes.is_empty()
+                && let Err(e) = master.write_all(&bytes).and_then(|()| master.flush())
+            {
+                return fail(&shared, format!("pty write: {e}"));
             }
             let commanded = emulator.planned_position_mm();
             let (joints, _wrist) = crate::arm::Plant::measured(emulator.plant());
@@ -389,7 +389,7 @@ impl LoopedMotion {
         };
         if path.exists() {
             let clip = crate::motion::load_bvh(&path).map_err(|e| unusable(e.to_string()))?;
-            if clip.frames.is_empty() || !(clip.fps > 0.0) {
+            if clip.frames.is_empty() || clip.fps.is_nan() || clip.fps <= 0.0 {
                 return Err(unusable("it has no frames".into()));
             }
             return Ok(LoopedMotion {
@@ -453,10 +453,10 @@ impl AnswerCheck {
             _ => return,
         };
         self.answers += 1;
-        if let Some(expected) = self.expected {
-            if id != expected {
-                self.bad += 1;
-            }
+        if let Some(expected) = self.expected
+            && id != expected
+        {
+            self.bad += 1;
         }
         self.expected = Some(next_id(id));
     }

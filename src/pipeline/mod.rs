@@ -245,7 +245,12 @@ pub fn run_source(
     )
     .map(drop)
     .map_err(|error| error.to_string())
-    .and_then(|()| config.build_smoother().map(drop).map_err(|error| error.to_string()));
+    .and_then(|()| {
+        config
+            .build_smoother()
+            .map(drop)
+            .map_err(|error| error.to_string())
+    });
     if let Err(message) = unusable {
         summary.end = EndReason::Error(message);
         return RunOutcome {

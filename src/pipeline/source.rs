@@ -2,7 +2,7 @@
 //! model (BlazePose) into [`PoseSource`] frames in the human frame, each stamped with the instant it became
 //! available; and live pacing that drops stale frames.
 //!
-//! Offline (a file without `--realtime`) frames are decoded ahead on their own thread ([`Prefetch`]) and every
+//! Offline (a file without `--realtime`) frames are decoded ahead on their own thread ([`Prefetch`](crate::estimate::source::Prefetch)) and every
 //! one is estimated. Live (a camera, or a file paced at its own frame rate with `--realtime`), frames arrive on
 //! the wall clock and the estimator always takes the newest one: a frame that arrives while the previous one is
 //! still being estimated replaces the waiting one instead of queueing behind it ([`LatestFrame`]). A live

@@ -179,11 +179,11 @@ mod tests {
             let at = |hz: f64| Vector3::new(0.0, 0.5 * (std::f64::consts::TAU * hz * t).sin(), 0.0);
             let (s, _) = slow.apply(&at(0.2), &axes, 200.0, tick_s);
             let (f, _) = fast.apply(&at(2.0), &axes, 200.0, tick_s);
-            if k > 300 {
-                if let (Some(a), Some(b)) = (slow_last, fast_last) {
-                    slow_peak = slow_peak.max(axes.component_mul(&(s - a)).norm() / tick_s);
-                    fast_peak = fast_peak.max(axes.component_mul(&(f - b)).norm() / tick_s);
-                }
+            if k > 300
+                && let (Some(a), Some(b)) = (slow_last, fast_last)
+            {
+                slow_peak = slow_peak.max(axes.component_mul(&(s - a)).norm() / tick_s);
+                fast_peak = fast_peak.max(axes.component_mul(&(f - b)).norm() / tick_s);
             }
             slow_last = Some(s);
             fast_last = Some(f);

@@ -409,8 +409,8 @@ impl<R: ReachableSet> Retargeter<R> {
             .min(self.reach.streamed_tool_speed_cap_mm_s())
     }
 
-    /// How fast the commanded target may move, mm/s: [`Self::tool_speed_mm_s`] less the planner's headroom
-    /// ([`CATCH_UP`]), so that the arm keeps up with its targets instead of falling behind them.
+    /// How fast the commanded target may move, mm/s: [`Self::tool_speed_mm_s`] divided by 1.25, the headroom the
+    /// planner needs, so that the arm keeps up with its targets instead of falling behind them.
     pub fn step_speed_mm_s(&self) -> f64 {
         self.tool_speed_mm_s() / CATCH_UP
     }

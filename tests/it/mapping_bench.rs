@@ -127,7 +127,10 @@ fn keep_up_shortfalls(input: &str, s: &RunSummary) -> Vec<String> {
     let mut missed = Vec::new();
     for (name, axis) in s.mapping.wrist_tool_correlation.axes() {
         if axis.judged && axis.correlation < 0.9 {
-            missed.push(format!("{input}: axis {name} correlation {:.3}", axis.correlation));
+            missed.push(format!(
+                "{input}: axis {name} correlation {:.3}",
+                axis.correlation
+            ));
         }
     }
     if s.follow_error_mm_mean > 30.0 || s.follow_error_mm_p95 > 80.0 {

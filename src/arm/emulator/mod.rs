@@ -3,8 +3,8 @@
 //!
 //! Time only passes through [`Emulator::advance`]; nothing here reads a clock, so a run is reproducible.
 //!
-//! - [`plant`]: what the firmware drives (the twin, or [`IdealPlant`]).
-//! - [`request`]: reading a line as `process_next_command()` does, and printing replies as it does.
+//! - `plant`: what the firmware drives (the twin, or [`IdealPlant`]).
+//! - `request`: reading a line as `process_next_command()` does, and printing replies as it does.
 //! - [`planner`]: the motion planner in joint space (segments' blocks, trapezoids, jerk, SLOWDOWN).
 //! - this module: the serial input, the command queue and the dispatch of each command.
 //!
@@ -501,6 +501,8 @@ impl<P: Plant> Emulator<P> {
     }
 
     /// Moves the blocker on: its reply once it is done, itself while it still waits.
+    // The waiting blocker goes straight back into its slot; boxing it would only add an allocation per tick.
+    #[allow(clippy::result_large_err)]
     fn progress(&mut self, blocker: Blocker) -> Result<String, Blocker> {
         match blocker {
             Blocker::Feeding(mut feeding) => {
@@ -667,18 +669,18 @@ impl<P: Plant> Emulator<P> {
             }
             ('M', 2201 | 2202) => {
                 let attach = request.code == 2201;
-                if let Some(Ok(n)) = request.get('N') {
-                    if (0.0..3.0).contains(&n) {
-                        self.steppers_enabled[n as usize] = attach;
-                        self.plant.set_attached(self.is_attached());
-                    }
+                if let Some(Ok(n)) = request.get('N')
+                    && (0.0..3.0).contains(&n)
+                {
+                    self.steppers_enabled[n as usize] = attach;
+                    self.plant.set_attached(self.is_attached());
                 }
                 ok()
             }
             ('M', 2203) => {
                 let attached = match request.get('N') {
                     Some(Ok(n)) if (0.0..3.0).contains(&n) => self.steppers_enabled[n as usize],
-                    Some(Ok(n)) if n == 3.0 => true,
+                    Some(Ok(3.0)) => true,
                     _ => false,
                 };
                 Outcome::Ok(format!("V{}", u8::from(attached)))
@@ -694,11 +696,11 @@ impl<P: Plant> Emulator<P> {
                 _ => Outcome::Error(ErrorCode::BadParameters),
             },
             ('M', 2120) => {
-                if let Some(Ok(interval)) = request.get('V') {
-                    if interval >= 0.0 {
-                        self.report_interval_s = interval;
-                        self.next_report_s = self.time_s + interval;
-                    }
+                if let Some(Ok(interval)) = request.get('V')
+                    && interval >= 0.0
+                {
+                    self.report_interval_s = interval;
+                    self.next_report_s = self.time_s + interval;
                 }
                 ok()
             }
@@ -777,10 +779,10 @@ impl<P: Plant> Emulator<P> {
             // M204 S (all) / T (travel) acceleration; M205 X/Z jerk, B minimum segment time (µs).
             ('M', 204) => {
                 for letter in ['S', 'T'] {
-                    if let Some(Ok(v)) = request.get(letter) {
-                        if v > 0.0 {
-                            self.planner.settings.acceleration_deg_s2 = v;
-                        }
+                    if let Some(Ok(v)) = request.get(letter)
+                        && v > 0.0
+                    {
+                        self.planner.settings.acceleration_deg_s2 = v;
                     }
                 }
                 ok()

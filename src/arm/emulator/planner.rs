@@ -278,7 +278,7 @@ impl JointPlanner {
             target.upper_deg - self.position.upper_deg,
         ];
         let steps = delta.map(|d| (d * s.steps_per_deg).abs().round());
-        if steps.iter().all(|&n| n <= s.drop_steps) || !(feed_deg_s > 0.0) {
+        if steps.iter().all(|&n| n <= s.drop_steps) || feed_deg_s.is_nan() || feed_deg_s <= 0.0 {
             return false;
         }
         let length_deg = delta[0].hypot(delta[1]).hypot(delta[2]);
@@ -377,16 +377,16 @@ impl JointPlanner {
             None => None,
         };
         for i in first..n {
-            if let Some((previous_entry, previous_block)) = previous {
-                if !previous_block.nominal_length_flag {
-                    let reachable = max_allowable_speed(
-                        previous_block.acceleration,
-                        previous_entry,
-                        previous_block.length_deg,
-                    );
-                    let block = &mut self.blocks[i];
-                    block.entry_speed = block.entry_speed.min(reachable);
-                }
+            if let Some((previous_entry, previous_block)) = previous
+                && !previous_block.nominal_length_flag
+            {
+                let reachable = max_allowable_speed(
+                    previous_block.acceleration,
+                    previous_entry,
+                    previous_block.length_deg,
+                );
+                let block = &mut self.blocks[i];
+                block.entry_speed = block.entry_speed.min(reachable);
             }
             previous = Some((self.blocks[i].entry_speed, self.blocks[i]));
         }

@@ -132,7 +132,10 @@ impl<P: Plant> PtyServer<P> {
                 pending.clear();
             }
             let now = Instant::now();
-            output.extend(self.emulator.advance(now.duration_since(last).as_secs_f64()));
+            output.extend(
+                self.emulator
+                    .advance(now.duration_since(last).as_secs_f64()),
+            );
             last = now;
             for line in output {
                 self.send(&line, on_traffic)?;
@@ -141,7 +144,11 @@ impl<P: Plant> PtyServer<P> {
         Ok(())
     }
 
-    fn send(&mut self, line: &str, on_traffic: &mut dyn FnMut(Traffic<'_>)) -> Result<(), PtyError> {
+    fn send(
+        &mut self,
+        line: &str,
+        on_traffic: &mut dyn FnMut(Traffic<'_>),
+    ) -> Result<(), PtyError> {
         on_traffic(Traffic::Sent(line));
         self.master
             .write_all(format!("{line}\n").as_bytes())
