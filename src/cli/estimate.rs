@@ -33,7 +33,7 @@ pub struct EstimateArgs {
     /// A folder of .png/.jpg images, taken in file-name order.
     #[arg(long, value_name = "DIR")]
     pub images: Option<PathBuf>,
-    /// A camera index (needs a build with `--features camera`).
+    /// A camera index (needs the `camera` feature, on by default).
     #[arg(long, value_name = "N")]
     pub camera: Option<u32>,
     /// The joint file to write (.json or .csv; schema in docs/joints-file.md).

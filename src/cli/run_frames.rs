@@ -13,7 +13,7 @@ pub struct FrameInputArgs {
     /// A folder of .png/.jpg images, in file-name order.
     #[arg(long, value_name = "DIR")]
     pub images: Option<PathBuf>,
-    /// A camera index (needs a build with `--features camera`); always live.
+    /// A camera index (needs the `camera` feature, on by default); always live.
     #[arg(long, value_name = "N")]
     pub camera: Option<u32>,
     /// Play a video at its own frame rate, dropping frames the estimator cannot keep up with (as a camera would).

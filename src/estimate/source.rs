@@ -546,7 +546,7 @@ pub fn open_camera(index: u32) -> Result<Box<dyn FrameSource>, SourceError> {
     {
         let _ = index;
         Err(SourceError::Unsupported {
-            what: "this esfp was built without camera support; rebuild with `--features camera`"
+            what: "this esfp was built without camera support; rebuild with the `camera` feature (on by default)"
                 .into(),
         })
     }
