@@ -32,6 +32,9 @@ pub mod skeleton;
 pub mod smooth;
 pub mod twin;
 
+#[cfg(test)]
+mod test_support;
+
 /// # Example
 ///
 /// A move encoded as the firmware reads it, and the firmware's answer parsed back:

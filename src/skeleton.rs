@@ -311,9 +311,9 @@ mod tests {
             "/../shared/data/reference/smpl24_skeleton.derived.json"
         );
         let Ok(text) = std::fs::read_to_string(path) else {
-            eprintln!(
-                "SKIPPED: {path} is missing; the SMPL table was not compared with the shared reference"
-            );
+            crate::test_support::skip(&format!(
+                "{path} is missing; the SMPL table was not compared with the shared reference"
+            ));
             return;
         };
         let reference: serde_json::Value =

@@ -208,7 +208,7 @@ mod tests {
             "/../shared/data/reference/smpl24_skeleton.derived.json"
         );
         let Ok(text) = std::fs::read_to_string(path) else {
-            eprintln!("SKIPPED: {path} is missing");
+            crate::test_support::skip(&format!("{path} is missing"));
             return;
         };
         let json: serde_json::Value = serde_json::from_str(&text).unwrap();

@@ -297,7 +297,9 @@ mod tests {
         let present = std::env::var_os("ESFP_FONT").is_some()
             || Path::new("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf").is_file();
         if !present {
-            eprintln!("SKIPPED: no DejaVu Sans (apt install fonts-dejavu-core, or scripts/setup)");
+            crate::test_support::skip(
+                "no DejaVu Sans (apt install fonts-dejavu-core, or scripts/setup)",
+            );
         }
         present
     }

@@ -1,6 +1,7 @@
 //! Helpers every test module shares: the binary under test and the one rule for a missing input. On a user's
-//! clone without `../shared` or the installed models a test skips with a loud message; under `ESFP_REQUIRE_DATA=1` (which `.ci/run` sets: CI always has both) the same skip is a failure naming what
-//! is missing, so nothing passes in CI by skipping.
+//! clone without `../shared` or the installed models a test skips with a loud message; under
+//! `ESFP_REQUIRE_DATA=1` (which `.ci/run` sets: CI always has both) the same skip is a failure naming what is
+//! missing, so nothing passes in CI by skipping.
 use std::path::Path;
 use std::process::Command;
 
@@ -14,7 +15,11 @@ pub fn skip(why: &str) {
     if required() {
         panic!("ESFP_REQUIRE_DATA is set but this test's input is missing: {why}");
     }
-    eprintln!("SKIPPED: {why}");
+    // Straight to the process's stderr: the test harness captures `eprintln!` of a passing test.
+    let _ = std::io::Write::write_all(
+        &mut std::io::stderr(),
+        format!("SKIPPED: {why}\n").as_bytes(),
+    );
 }
 
 /// Fails when an atomic write left its temporary `.partial` file behind in `dir`.
