@@ -27,15 +27,8 @@ pub enum Backend {
 #[derive(Debug, Args)]
 #[command(group(clap::ArgGroup::new("input").required(true).args(["video", "images", "camera"])))]
 pub struct EstimateArgs {
-    /// A video file (anything FFmpeg reads).
-    #[arg(long, value_name = "FILE")]
-    pub video: Option<PathBuf>,
-    /// A folder of .png/.jpg images, taken in file-name order.
-    #[arg(long, value_name = "DIR")]
-    pub images: Option<PathBuf>,
-    /// A camera index (needs the `camera` feature, on by default).
-    #[arg(long, value_name = "N")]
-    pub camera: Option<u32>,
+    #[command(flatten)]
+    pub source: crate::cli::run_frames::FrameSourceArgs,
     /// The joint file to write (.json or .csv; schema in docs/joints-file.md).
     #[arg(long, value_name = "JOINTS")]
     pub out: PathBuf,
@@ -93,18 +86,18 @@ fn camera_model(args: &EstimateArgs) -> anyhow::Result<CameraModel> {
 const PREFETCH_DEPTH: usize = 3;
 
 fn open_source(args: &EstimateArgs) -> anyhow::Result<(Prefetch, String)> {
-    if let Some(video) = &args.video {
+    if let Some(video) = &args.source.video {
         let path = video.clone();
         // One decoder thread: the other core is busy with inference.
         let source = Prefetch::spawn(move || VideoSource::open(path, 1), PREFETCH_DEPTH)?;
         return Ok((source, video.display().to_string()));
     }
-    if let Some(folder) = &args.images {
+    if let Some(folder) = &args.source.images {
         let (path, fps) = (folder.clone(), args.images_fps);
         let source = Prefetch::spawn(move || ImageFolderSource::open(path, fps), PREFETCH_DEPTH)?;
         return Ok((source, folder.display().to_string()));
     }
-    if let Some(index) = args.camera {
+    if let Some(index) = args.source.camera {
         let source = Prefetch::spawn(move || open_camera(index), 1)?;
         return Ok((source, format!("camera {index}")));
     }

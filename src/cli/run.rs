@@ -177,19 +177,20 @@ fn log_path_for(args: &RunArgs, input: &RunInput, config: &esfp::config::Config)
 
 fn input_of(args: &RunArgs) -> anyhow::Result<RunInput> {
     let frames = &args.frames;
+    let source = &frames.source;
     if let Some(path) = &args.joints {
         return Ok(RunInput::Joints(path.clone()));
     }
-    if let Some(path) = &frames.video {
+    if let Some(path) = &source.video {
         return Ok(RunInput::Video {
             path: path.clone(),
             realtime: frames.realtime,
         });
     }
-    if let Some(path) = &frames.images {
+    if let Some(path) = &source.images {
         return Ok(RunInput::Images(path.clone()));
     }
-    if let Some(index) = frames.camera {
+    if let Some(index) = source.camera {
         return Ok(RunInput::Camera(index));
     }
     anyhow::bail!("give one of --joints, --video, --images or --camera")

@@ -5,8 +5,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+/// Where frames come from (`esfp run` and `esfp estimate`; each command's argument group asks for one).
 #[derive(Debug, Args)]
-pub struct FrameInputArgs {
+pub struct FrameSourceArgs {
     /// A video file (anything FFmpeg reads).
     #[arg(long, value_name = "FILE")]
     pub video: Option<PathBuf>,
@@ -16,6 +17,12 @@ pub struct FrameInputArgs {
     /// A camera index (needs the `camera` feature, on by default); always live.
     #[arg(long, value_name = "N")]
     pub camera: Option<u32>,
+}
+
+#[derive(Debug, Args)]
+pub struct FrameInputArgs {
+    #[command(flatten)]
+    pub source: FrameSourceArgs,
     /// Play a video at its own frame rate, dropping frames the estimator cannot keep up with (as a camera would).
     #[arg(long)]
     pub realtime: bool,

@@ -180,47 +180,7 @@ fn render(
     urdf: &Path,
     effector: EndEffector,
 ) -> Result<()> {
-    use esfp::arm::kinematics::Kinematics;
-    use esfp::twin::poses;
-    use esfp::twin::render::FrameWriter;
-
-    let names: Vec<&str> = if requested.iter().any(|name| name == "all") {
-        poses::names()
-    } else {
-        requested.iter().map(String::as_str).collect()
-    };
-    let mut chosen = Vec::new();
-    for name in names {
-        let (target_mm, wrist_deg) = poses::find(name).with_context(|| {
-            format!(
-                "unknown pose `{name}`; known poses: {}, all",
-                poses::names().join(", ")
-            )
-        })?;
-        chosen.push((name, target_mm, wrist_deg));
-    }
-    let mut twin = Twin::desk(&model::default_scene_path(), urdf, effector)?;
-    // MuJoCo renders into the scene's offscreen buffer, whose size scenes/desk.xml sets.
-    let global = &twin.model().vis().global;
-    let (max_width, max_height) = (
-        global.offwidth.max(16) as u32,
-        global.offheight.max(16) as u32,
-    );
-    if !(16..=max_width).contains(&width) || !(16..=max_height).contains(&height) {
-        bail!(
-            "--width and --height must be between 16x16 and {max_width}x{max_height} pixels (the scene's offscreen buffer), got {width}x{height}"
-        );
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let kinematics = Kinematics::new(effector);
-    let mut writer = FrameWriter::new(&twin, width, height)?;
-    for (name, target_mm, wrist_deg) in chosen {
-        let joints = kinematics
-            .inverse(&target_mm)
-            .with_context(|| format!("pose `{name}` is not reachable with this end effector"))?;
-        twin.set_pose(&joints, wrist_deg);
-        let path = out.join(format!("twin_{name}.png"));
-        writer.write_png(&mut twin, &path)?;
+    for path in esfp::twin::render::render_poses(out, requested, width, height, urdf, effector)? {
         println!("wrote {}", path.display());
     }
     Ok(())

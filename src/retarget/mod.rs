@@ -26,7 +26,7 @@ pub use config::{
     RobotFromHuman, UncertaintyConfig, WristConfig, WristMode,
 };
 pub use reach::ReachableSet;
-pub use workspace::Workspace;
+pub use workspace::{FitLimits, Workspace};
 
 use crate::arm::command::ArmCommand;
 use crate::skeleton::{JOINT_COUNT, Pose};
@@ -176,9 +176,11 @@ impl<R: ReachableSet> Retargeter<R> {
         let workspace = match config.mapping {
             MappingMode::Workspace => Some(reach.workspace(
                 &home,
-                config.boundary_margin_mm,
-                config.min_tool_height_mm,
-                config.max_axis_ratio,
+                workspace::FitLimits {
+                    margin_mm: config.boundary_margin_mm,
+                    floor_mm: config.min_tool_height_mm,
+                    max_axis_ratio: config.max_axis_ratio,
+                },
             )?),
             MappingMode::Affine => None,
         };

@@ -5,7 +5,7 @@
 
 use nalgebra::Vector3;
 
-use super::workspace::{Workspace, WorkspaceError};
+use super::workspace::{FitLimits, Workspace, WorkspaceError};
 use crate::arm::kinematics::Kinematics;
 
 /// Tool positions the arm accepts, robot frame, mm.
@@ -18,11 +18,9 @@ pub trait ReachableSet {
     fn workspace(
         &self,
         seed_in_robot_mm: &Vector3<f64>,
-        margin_mm: f64,
-        floor_mm: f64,
-        max_axis_ratio: f64,
+        limits: FitLimits,
     ) -> Result<Workspace, WorkspaceError> {
-        Workspace::fit(self, seed_in_robot_mm, margin_mm, floor_mm, max_axis_ratio)
+        Workspace::fit(self, seed_in_robot_mm, limits)
     }
 
     /// The G-code F that moves the tool from `from` to `to` at most at `tool_speed_mm_s`; a set without a joint
@@ -56,11 +54,9 @@ impl ReachableSet for Kinematics {
     fn workspace(
         &self,
         seed_in_robot_mm: &Vector3<f64>,
-        margin_mm: f64,
-        floor_mm: f64,
-        max_axis_ratio: f64,
+        limits: FitLimits,
     ) -> Result<Workspace, WorkspaceError> {
-        Workspace::for_kinematics(self, seed_in_robot_mm, margin_mm, floor_mm, max_axis_ratio)
+        Workspace::for_kinematics(self, seed_in_robot_mm, limits)
     }
 
     /// The firmware reads F as joint-space degrees per minute: chosen from the joint-space rate along the step.

@@ -55,6 +55,18 @@ pub enum WorkspaceError {
     },
 }
 
+/// What the fit must keep: its distance from the reachable set's boundary, the lowest tool height and how
+/// elongated it may be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitLimits {
+    /// Distance kept from the reachable set's boundary, mm.
+    pub margin_mm: f64,
+    /// Lowest tool height the ellipsoid may reach, mm.
+    pub floor_mm: f64,
+    /// Longest semi-axis over the shortest, at most.
+    pub max_axis_ratio: f64,
+}
+
 /// The smallest semi-axis the fit starts from, mm.
 const SEED_SEMI_AXIS_MM: f64 = 4.0;
 /// The first and the last step by which a face is pushed out, mm (halved in between).
@@ -83,10 +95,13 @@ impl Workspace {
     pub fn fit<R: ReachableSet + ?Sized>(
         reach: &R,
         seed_in_robot_mm: &Vector3<f64>,
-        margin_mm: f64,
-        floor_mm: f64,
-        max_axis_ratio: f64,
+        limits: FitLimits,
     ) -> Result<Workspace, WorkspaceError> {
+        let FitLimits {
+            margin_mm,
+            floor_mm,
+            max_axis_ratio,
+        } = limits;
         let probes = probe_directions();
         let fits = |candidate: &Workspace| {
             candidate.semi_axes_mm.max() <= candidate.semi_axes_mm.min() * max_axis_ratio + 1e-9
@@ -133,10 +148,13 @@ impl Workspace {
     pub fn for_kinematics(
         kinematics: &Kinematics,
         seed_in_robot_mm: &Vector3<f64>,
-        margin_mm: f64,
-        floor_mm: f64,
-        max_axis_ratio: f64,
+        limits: FitLimits,
     ) -> Result<Workspace, WorkspaceError> {
+        let FitLimits {
+            margin_mm,
+            floor_mm,
+            max_axis_ratio,
+        } = limits;
         type Key = (EndEffector, [u64; 6]);
         static CACHE: OnceLock<Mutex<HashMap<Key, Result<Workspace, WorkspaceError>>>> =
             OnceLock::new();
@@ -155,13 +173,7 @@ impl Workspace {
         if let Some(found) = cache.lock().ok().and_then(|map| map.get(&key).cloned()) {
             return found;
         }
-        let fitted = Workspace::fit(
-            kinematics,
-            seed_in_robot_mm,
-            margin_mm,
-            floor_mm,
-            max_axis_ratio,
-        );
+        let fitted = Workspace::fit(kinematics, seed_in_robot_mm, limits);
         if let Ok(mut map) = cache.lock() {
             map.insert(key, fitted.clone());
         }
@@ -238,11 +250,19 @@ fn probe_directions() -> Vec<Vector3<f64>> {
 mod tests {
     use super::*;
 
+    fn limits(margin_mm: f64, floor_mm: f64) -> FitLimits {
+        FitLimits {
+            margin_mm,
+            floor_mm,
+            max_axis_ratio: 1.5,
+        }
+    }
+
     #[test]
     fn the_firmware_workspace_is_large_reachable_and_above_the_desk() {
         let kinematics = Kinematics::new(EndEffector::Normal);
         let workspace =
-            Workspace::for_kinematics(&kinematics, &Kinematics::HOME_MM, 5.0, 0.0, 1.5).unwrap();
+            Workspace::for_kinematics(&kinematics, &Kinematics::HOME_MM, limits(5.0, 0.0)).unwrap();
         let axes = workspace.semi_axes_mm;
         eprintln!("MEASURED workspace: {workspace:?}");
         // The person's reach becomes tens of centimetres of tool motion along every axis.
@@ -261,7 +281,8 @@ mod tests {
     #[test]
     fn no_room_is_an_error_not_a_panic() {
         let kinematics = Kinematics::new(EndEffector::Normal);
-        let error = Workspace::fit(&kinematics, &Kinematics::HOME_MM, 5.0, 400.0, 1.5).unwrap_err();
+        let error =
+            Workspace::fit(&kinematics, &Kinematics::HOME_MM, limits(5.0, 400.0)).unwrap_err();
         assert!(error.to_string().contains("min_tool_height_mm"), "{error}");
     }
 

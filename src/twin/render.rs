@@ -1,12 +1,13 @@
 //! Offscreen PNG frames of the twin: MuJoCo's renderer on an EGL device context (mujoco-rs opens the EGL device
 //! platform itself, so no display and no environment variable is needed; Mesa's software driver works headless).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 
-use super::{Twin, TwinError};
+use super::{Twin, TwinError, model, poses};
+use crate::arm::kinematics::{EndEffector, Kinematics};
 
 /// The scene's fixed camera used when it has one; otherwise MuJoCo's free camera looks at the model's centre.
 pub const CAMERA: &str = "overview";
@@ -53,4 +54,62 @@ impl FrameWriter {
         self.renderer.render().map_err(render_error)?;
         self.renderer.save_rgb(path).map_err(render_error)
     }
+}
+
+/// Renders named poses ([`poses`]; `all` for every one) of the arm from `urdf` on the desk scene into
+/// `out/twin_<name>.png`, `width` × `height` px; returns the files written. What `esfp twin render` runs.
+pub fn render_poses(
+    out: &Path,
+    requested: &[String],
+    width: u32,
+    height: u32,
+    urdf: &Path,
+    effector: EndEffector,
+) -> Result<Vec<PathBuf>, TwinError> {
+    let fail = |message: String| TwinError::Render { message };
+    let names: Vec<&str> = if requested.iter().any(|name| name == "all") {
+        poses::names()
+    } else {
+        requested.iter().map(String::as_str).collect()
+    };
+    let mut chosen = Vec::new();
+    for name in names {
+        let (target_mm, wrist_deg) = poses::find(name).ok_or_else(|| {
+            fail(format!(
+                "unknown pose `{name}`; known poses: {}, all",
+                poses::names().join(", ")
+            ))
+        })?;
+        chosen.push((name, target_mm, wrist_deg));
+    }
+    let mut twin = Twin::desk(&model::default_scene_path(), urdf, effector)?;
+    // MuJoCo renders into the scene's offscreen buffer, whose size scenes/desk.xml sets.
+    let global = &twin.model().vis().global;
+    let (max_width, max_height) = (
+        global.offwidth.max(16) as u32,
+        global.offheight.max(16) as u32,
+    );
+    if !(16..=max_width).contains(&width) || !(16..=max_height).contains(&height) {
+        return Err(fail(format!(
+            "width and height must be between 16x16 and {max_width}x{max_height} pixels (the scene's offscreen \
+             buffer), got {width}x{height}"
+        )));
+    }
+    std::fs::create_dir_all(out)
+        .map_err(|e| fail(format!("cannot create {}: {e}", out.display())))?;
+    let kinematics = Kinematics::new(effector);
+    let mut writer = FrameWriter::new(&twin, width, height)?;
+    let mut written = Vec::new();
+    for (name, target_mm, wrist_deg) in chosen {
+        let joints = kinematics.inverse(&target_mm).map_err(|_| {
+            fail(format!(
+                "pose `{name}` is not reachable with this end effector"
+            ))
+        })?;
+        twin.set_pose(&joints, wrist_deg);
+        let path = out.join(format!("twin_{name}.png"));
+        writer.write_png(&mut twin, &path)?;
+        written.push(path);
+    }
+    Ok(written)
 }
