@@ -26,15 +26,8 @@ pub struct BenchArgs {
     /// The smoother to measure (default: the configured one, or the demo's best available for `auto`).
     #[arg(long, value_name = "NAME")]
     pub smoother: Option<String>,
-    /// Play the video at its own frame rate (live latency and drops) instead of as fast as possible.
-    #[arg(long)]
-    pub realtime: bool,
-    /// Only the first N frames.
-    #[arg(long, value_name = "N")]
-    pub max_frames: Option<u64>,
-    /// Fewer messages.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub pacing: crate::cli::run_frames::PacingArgs,
 }
 
 /// Runs `esfp bench`.
@@ -55,8 +48,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             .unwrap_or("bench")
             .to_string(),
         smoother: args.smoother.clone(),
-        realtime: args.realtime,
-        max_frames: args.max_frames,
+        realtime: args.pacing.realtime,
+        max_frames: args.pacing.max_frames,
     };
     install_interrupt_handler();
     let report = bench_video(&request, &config, interrupted())?;

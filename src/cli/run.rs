@@ -184,7 +184,7 @@ fn input_of(args: &RunArgs) -> anyhow::Result<RunInput> {
     if let Some(path) = &source.video {
         return Ok(RunInput::Video {
             path: path.clone(),
-            realtime: frames.realtime,
+            realtime: frames.pacing.realtime,
         });
     }
     if let Some(path) = &source.images {
@@ -269,11 +269,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         input: input.clone(),
         real: args.real.clone(),
         log_path: log_path.clone(),
-        max_frames: args.frames.max_frames,
+        max_frames: args.frames.pacing.max_frames,
     };
     let live = input.is_live() || args.real.is_some();
     let show_status =
-        live && !args.frames.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+        live && !args.frames.pacing.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut status = |s: &LiveStatus| print_status(s);
     let on_status: Option<&mut dyn FnMut(&LiveStatus)> =
         if show_status { Some(&mut status) } else { None };

@@ -19,17 +19,24 @@ pub struct FrameSourceArgs {
     pub camera: Option<u32>,
 }
 
+/// How a run takes its frames (`esfp run` and `esfp bench`).
 #[derive(Debug, Args)]
-pub struct FrameInputArgs {
-    #[command(flatten)]
-    pub source: FrameSourceArgs,
+pub struct PacingArgs {
     /// Play a video at its own frame rate, dropping frames the estimator cannot keep up with (as a camera would).
     #[arg(long)]
     pub realtime: bool,
     /// Stop after this many frames (a camera runs until Ctrl-C otherwise).
     #[arg(long, value_name = "N")]
     pub max_frames: Option<u64>,
-    /// No live status line.
+    /// No live status line, fewer messages.
     #[arg(long)]
     pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct FrameInputArgs {
+    #[command(flatten)]
+    pub source: FrameSourceArgs,
+    #[command(flatten)]
+    pub pacing: PacingArgs,
 }

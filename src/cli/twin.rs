@@ -112,7 +112,7 @@ pub fn run(args: TwinArgs) -> Result<()> {
             poses,
             width,
             height,
-        } => render(&out, &poses, width, height, &urdf, effector),
+        } => render(&out, &poses, (width, height), &urdf, effector),
     }
 }
 
@@ -174,19 +174,18 @@ fn replay_log(
 #[cfg(feature = "render")]
 fn render(
     out: &Path,
-    requested: &[String],
-    width: u32,
-    height: u32,
+    poses: &[String],
+    size: (u32, u32),
     urdf: &Path,
     effector: EndEffector,
 ) -> Result<()> {
-    for path in esfp::twin::render::render_poses(out, requested, width, height, urdf, effector)? {
+    for path in esfp::twin::render::render_poses(out, poses, size.0, size.1, urdf, effector)? {
         println!("wrote {}", path.display());
     }
     Ok(())
 }
 
 #[cfg(not(feature = "render"))]
-fn render(_: &Path, _: &[String], _: u32, _: u32, _: &Path, _: EndEffector) -> Result<()> {
+fn render(_: &Path, _: &[String], _: (u32, u32), _: &Path, _: EndEffector) -> Result<()> {
     bail!("this esfp was built without the `render` feature; rebuild with `--features render`")
 }

@@ -67,6 +67,16 @@ pub struct FitLimits {
     pub max_axis_ratio: f64,
 }
 
+/// The six unit directions along the robot axes.
+const AXIS_DIRECTIONS: [Vector3<f64>; 6] = [
+    Vector3::new(1.0, 0.0, 0.0),
+    Vector3::new(-1.0, 0.0, 0.0),
+    Vector3::new(0.0, 1.0, 0.0),
+    Vector3::new(0.0, -1.0, 0.0),
+    Vector3::new(0.0, 0.0, 1.0),
+    Vector3::new(0.0, 0.0, -1.0),
+];
+
 /// The smallest semi-axis the fit starts from, mm.
 const SEED_SEMI_AXIS_MM: f64 = 4.0;
 /// The first and the last step by which a face is pushed out, mm (halved in between).
@@ -150,23 +160,18 @@ impl Workspace {
         seed_in_robot_mm: &Vector3<f64>,
         limits: FitLimits,
     ) -> Result<Workspace, WorkspaceError> {
-        let FitLimits {
-            margin_mm,
-            floor_mm,
-            max_axis_ratio,
-        } = limits;
         type Key = (EndEffector, [u64; 6]);
         static CACHE: OnceLock<Mutex<HashMap<Key, Result<Workspace, WorkspaceError>>>> =
             OnceLock::new();
         let key = (
             kinematics.effector,
             [
-                margin_mm.to_bits(),
-                floor_mm.to_bits(),
+                limits.margin_mm.to_bits(),
+                limits.floor_mm.to_bits(),
                 seed_in_robot_mm.x.to_bits(),
                 seed_in_robot_mm.y.to_bits(),
                 seed_in_robot_mm.z.to_bits(),
-                max_axis_ratio.to_bits(),
+                limits.max_axis_ratio.to_bits(),
             ],
         );
         let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
@@ -190,20 +195,12 @@ impl Workspace {
         if self.centre_in_robot_mm.z - self.semi_axes_mm.z < floor_mm + margin_mm {
             return false;
         }
-        let pushes = [
-            Vector3::zeros(),
-            Vector3::x(),
-            -Vector3::x(),
-            Vector3::y(),
-            -Vector3::y(),
-            Vector3::z(),
-            -Vector3::z(),
-        ];
         probes.iter().all(|direction| {
             let point = self.centre_in_robot_mm + self.semi_axes_mm.component_mul(direction);
-            pushes
-                .iter()
-                .all(|push| reach.contains(&(point + push * margin_mm)))
+            reach.contains(&point)
+                && AXIS_DIRECTIONS
+                    .iter()
+                    .all(|push| reach.contains(&(point + push * margin_mm)))
         })
     }
 }
@@ -232,14 +229,7 @@ fn probe_directions() -> Vec<Vector3<f64>> {
             Vector3::new(ring * angle.cos(), ring * angle.sin(), z)
         })
         .collect();
-    probes.extend([
-        Vector3::x(),
-        -Vector3::x(),
-        Vector3::y(),
-        -Vector3::y(),
-        Vector3::z(),
-        -Vector3::z(),
-    ]);
+    probes.extend(AXIS_DIRECTIONS);
     let inner: Vec<Vector3<f64>> = probes.iter().step_by(4).map(|p| p * 0.5).collect();
     probes.extend(inner);
     probes.push(Vector3::zeros());
