@@ -1,6 +1,6 @@
-//! The unit tests' rule for a missing input, the same as the integration tests' (`tests/it/util.rs`): on a clone
-//! without `../shared` a test says loudly that it did not run; under `ESFP_REQUIRE_DATA=1` (which `.ci/run` sets)
-//! the same skip is a failure naming what is missing.
+//! The tests' one rule for a missing input, compiled into the unit tests and, by path, into the integration tests
+//! (`tests/it/util.rs`): on a clone without `../shared` a test says loudly that it did not run; under
+//! `ESFP_REQUIRE_DATA=1` (which `.ci/run` sets) the same skip is a failure naming what is missing.
 
 use std::io::Write;
 

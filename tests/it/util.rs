@@ -10,16 +10,13 @@ pub fn esfp() -> Command {
     Command::new(env!("CARGO_BIN_EXE_esfp"))
 }
 
+/// The one rule for a missing input, shared with the library's unit tests (the same file, compiled here too).
+#[path = "../../src/test_support.rs"]
+mod test_support;
+
 /// Says loudly that a test did not run, or fails it when the environment promises everything is there.
 pub fn skip(why: &str) {
-    if required() {
-        panic!("ESFP_REQUIRE_DATA is set but this test's input is missing: {why}");
-    }
-    // Straight to the process's stderr: the test harness captures `eprintln!` of a passing test.
-    let _ = std::io::Write::write_all(
-        &mut std::io::stderr(),
-        format!("SKIPPED: {why}\n").as_bytes(),
-    );
+    test_support::skip(why);
 }
 
 /// Fails when an atomic write left its temporary `.partial` file behind in `dir`.
@@ -32,9 +29,4 @@ pub fn no_partial_files(dir: &Path) {
             path.display()
         );
     }
-}
-
-/// Whether a missing input is a failure (`ESFP_REQUIRE_DATA=1`) rather than a skip.
-pub fn required() -> bool {
-    std::env::var_os("ESFP_REQUIRE_DATA").is_some_and(|v| !v.is_empty() && v != "0")
 }
