@@ -2,7 +2,7 @@
 //! commands, memory growth and drift of the twin. [`soak`] runs it and returns the report; the CLI prints it.
 //!
 //! The host side is the real thing: a [`Session`] with the serial driver ([`SerialSink`]) on the slave end of a
-//! pty pair, the MuJoCo twin mirroring every line, the retargeter at 30 Hz on a benchmark clip played in a loop
+//! pty pair, the MuJoCo twin mirroring every line, the retargeter at 40 Hz on a benchmark clip played in a loop
 //! (the built-in demo motion when ../shared/data is missing). The far side is the firmware emulator on the
 //! master end, in a thread. Simulated time runs as fast as the CPU allows: the emulator's clock is driven in
 //! lock-step with the session's (each line is processed at the simulated time it was sent, and the host reads

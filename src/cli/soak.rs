@@ -11,8 +11,8 @@ pub struct SoakArgs {
     /// Simulated minutes of streaming.
     #[arg(long, default_value_t = 30.0)]
     pub minutes: f64,
-    /// Commands per second.
-    #[arg(long, default_value_t = 30.0)]
+    /// Commands per second (the runs' default `retarget.command_rate_hz`).
+    #[arg(long, default_value_t = 40.0)]
     pub rate: f64,
     /// Write the report as JSON.
     #[arg(long, value_name = "OUT.json")]

@@ -258,7 +258,9 @@ pub struct RetargetConfig {
     pub max_arm_length_m: f64,
     /// Time constant of the exponential smoothing of the arm length, s. Default 1.
     pub scale_time_constant_s: f64,
-    /// Commands per second, 1–60. Default 30.
+    /// Commands per second, 1–60. Default 40: a frame waits for the next tick before its first command, and at
+    /// 40 Hz that wait (at most 25 ms) keeps a live run's frame-to-command latency within the smoother's
+    /// look-ahead + 50 ms; the firmware's serial link and planner keep up with it (60 Hz is the highest allowed).
     pub command_rate_hz: f64,
     /// Tool speed limit; no step between consecutive commands is longer than this × tick, mm/s. Default 200.
     pub max_speed_mm_s: f64,
@@ -287,7 +289,7 @@ impl Default for RetargetConfig {
             min_arm_length_m: 0.1,
             max_arm_length_m: 1.5,
             scale_time_constant_s: 1.0,
-            command_rate_hz: 30.0,
+            command_rate_hz: 40.0,
             max_speed_mm_s: 200.0,
             deadband_mm: 1.0,
             home_in_robot_mm: [200.0, 0.0, 150.0],

@@ -12,7 +12,8 @@ use esfp::pipeline::{HumanFrame, Motion, RunConfig, RunOutcome, run_motion};
 
 #[derive(Clone, Copy, Debug)]
 enum Fault {
-    /// Answer the n-th streamed move with this line (`{id}` is replaced by its id).
+    /// Answer the n-th streamed move with this line instead of the emulator's own, in its turn (`{id}` is
+    /// replaced by its id).
     Answer(&'static str),
     /// From the n-th streamed move on, answer nothing at all.
     Silence,
@@ -27,6 +28,9 @@ struct FaultyDevice {
     fault_at_move: usize,
     moves: usize,
     silent: bool,
+    /// The id of the faulty move and the answer that replaces the emulator's own once it comes: the firmware
+    /// answers in order, so the fault must not overtake the lines ahead of it.
+    replace_answer: Option<(String, String)>,
     received: Arc<Mutex<Vec<String>>>,
     garbage_round: usize,
 }
@@ -54,11 +58,27 @@ impl FaultyDevice {
                 fault_at_move,
                 moves: 0,
                 silent: false,
+                replace_answer: None,
                 received: Arc::clone(&received),
                 garbage_round: 0,
             },
             received,
         )
+    }
+
+    /// The emulator's lines with the faulty move's answer replaced.
+    fn with_fault(&mut self, mut out: Vec<String>) -> Vec<String> {
+        if let Some((id, reply)) = &self.replace_answer {
+            let tag = format!("${id}");
+            if let Some(line) = out
+                .iter_mut()
+                .find(|line| line.split_whitespace().next() == Some(tag.as_str()))
+            {
+                *line = reply.clone();
+                self.replace_answer = None;
+            }
+        }
+        out
     }
 
     fn garbage(&mut self) -> String {
@@ -85,7 +105,10 @@ impl LineDevice for FaultyDevice {
             self.moves += 1;
             if self.moves == self.fault_at_move {
                 match self.fault {
-                    Fault::Answer(reply) => return vec![reply.replace("{id}", &id_of(line))],
+                    Fault::Answer(reply) => {
+                        let id = id_of(line);
+                        self.replace_answer = Some((id.clone(), reply.replace("{id}", &id)));
+                    }
                     Fault::Silence => self.silent = true,
                     Fault::Garbage => {}
                 }
@@ -94,7 +117,8 @@ impl LineDevice for FaultyDevice {
         if self.silent {
             return Vec::new();
         }
-        let mut out = self.inner.receive_line(line);
+        let out = self.inner.receive_line(line);
+        let mut out = self.with_fault(out);
         if matches!(self.fault, Fault::Garbage) {
             out.insert(0, self.garbage());
         }
@@ -102,7 +126,8 @@ impl LineDevice for FaultyDevice {
     }
 
     fn advance(&mut self, dt_s: f64) -> Vec<String> {
-        let mut out = self.inner.advance(dt_s);
+        let out = self.inner.advance(dt_s);
+        let mut out = self.with_fault(out);
         if self.silent {
             return Vec::new();
         }
@@ -228,7 +253,7 @@ fn e23_backs_off_and_the_stream_goes_on() {
     let (outcome, lines) = run_with(Fault::Answer("${id} E23"), 10);
     assert_eq!(outcome.summary.end, EndReason::Finished);
     assert_eq!(outcome.summary.busy_e23, 1);
-    // Nothing is sent during the back-off right after the E23 (the stream pauses 0.2 s, six ticks): the next
+    // Nothing is sent during the back-off right after the E23 (the stream pauses 0.2 s, eight ticks): the next
     // line is either the same move resent or a newer one that replaced it, never a burst.
     let after = after_fault(&lines, 10);
     assert!(!after.is_empty());

@@ -45,8 +45,8 @@ fn check(report: &serde_json::Value) {
 fn a_short_soak_loses_nothing() {
     let report = soak("0.34");
     check(&report);
-    // 0.34 min at 30 Hz.
-    assert_eq!(report["ticks"].as_u64(), Some(612));
+    // 0.34 min at the default 40 Hz.
+    assert_eq!(report["ticks"].as_u64(), Some(816));
 }
 
 #[test]

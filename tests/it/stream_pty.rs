@@ -118,6 +118,16 @@ fn first_streamed_move(lines: &[String]) -> usize {
             .unwrap()
 }
 
+/// The equivalence runs stream at 30 Hz: there every move of the sweep is answered within its tick, so the
+/// emulator behind the port (in wall time) and the in-process one (in simulated time) see the same lines. At the
+/// default 40 Hz the arm is at times a tick behind, and which target a late answer lets through (the others are
+/// superseded) then depends on how wall time falls between the pipeline's ticks.
+fn equivalence_config() -> RunConfig {
+    let mut config = RunConfig::default();
+    config.retarget.command_rate_hz = 30.0;
+    config
+}
+
 fn run_in_process(motion: &Motion, log: &std::path::Path) -> (RunOutcome, Vec<(f64, [f64; 3])>) {
     let mut session = Session::new(
         quick_return(),
@@ -127,7 +137,7 @@ fn run_in_process(motion: &Motion, log: &std::path::Path) -> (RunOutcome, Vec<(f
     );
     let outcome = run_motion(
         motion,
-        &RunConfig::default(),
+        &equivalence_config(),
         &mut session,
         &AtomicBool::new(false),
     );
@@ -194,7 +204,7 @@ fn the_same_motion_gives_the_same_twin_trajectory_in_process_and_through_a_pseud
     );
     let remote = run_motion(
         &motion,
-        &RunConfig::default(),
+        &equivalence_config(),
         &mut session,
         &AtomicBool::new(false),
     );
