@@ -49,8 +49,8 @@ pub struct EstimateArgs {
     /// Run the person detector on every frame instead of tracking (unrelated photos).
     #[arg(long)]
     pub no_tracking: bool,
-    /// ONNX Runtime intra-op threads per network.
-    #[arg(long, default_value_t = 1)]
+    /// ONNX Runtime intra-op threads per network; 0: two where the machine has them (as `estimate.threads`).
+    #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Frame rate to assume for an image folder.
     #[arg(long, default_value_t = 30.0)]
@@ -105,11 +105,16 @@ fn open_source(args: &EstimateArgs) -> anyhow::Result<(Prefetch, String)> {
 }
 
 fn model(args: &EstimateArgs, camera: CameraModel) -> anyhow::Result<Box<dyn FrameModel>> {
+    let threads = esfp::config::EstimateConfig {
+        threads: args.threads,
+        ..esfp::config::EstimateConfig::default()
+    }
+    .intra_threads();
     Ok(match args.backend {
         Backend::Blazepose => {
             let config = BlazePoseConfig {
                 tracking: !args.no_tracking,
-                intra_threads: args.threads.max(1),
+                intra_threads: threads,
                 ..BlazePoseConfig::default()
             };
             Box::new(BlazePoseModel::new(BlazePose::from_cache(config)?, camera))
@@ -121,7 +126,7 @@ fn model(args: &EstimateArgs, camera: CameraModel) -> anyhow::Result<Box<dyn Fra
                 );
             };
             let config = RompConfig {
-                intra_threads: args.threads.max(1),
+                intra_threads: threads,
                 ..RompConfig::default()
             };
             Box::new(RompModel::open(path, config, camera)?)
