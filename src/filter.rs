@@ -115,17 +115,18 @@ impl FrameFusion {
     }
 }
 
-/// The performer's bone lengths, estimated as the running mean over every window's prediction since the stream
-/// began.
+/// The performer's bone lengths, estimated as the weighted running mean over every window's prediction since the
+/// stream began.
 ///
 /// Each window's forward-kinematics decoder predicts one skeleton, so its poses have constant bones; fusing
 /// several windows (each with its own estimate) does not. Re-imposing one skeleton on the fused pose
 /// ([`crate::skeleton::with_bone_lengths`]) restores constant bones across the whole stream. The mean only uses
-/// windows already run, so it is causal and works when streaming; it settles within the first second.
+/// windows already run, so it is causal and works when streaming; it settles within the first second. The caller
+/// weights each window (see [`crate::smooth::hpstm`]: windows padded beyond the stream count less).
 #[derive(Clone, Debug, Default)]
 pub struct BoneLengthPrior {
     sums: [f64; BONE_COUNT],
-    count: u32,
+    weight: f64,
 }
 
 impl BoneLengthPrior {
@@ -134,20 +135,21 @@ impl BoneLengthPrior {
         *self = Self::default();
     }
 
-    /// Adds one predicted skeleton (any pose of a window: they all have the window's bones).
-    pub fn add(&mut self, pose: &Pose) {
+    /// Adds one predicted skeleton (any pose of a window: they all have the window's bones) with `weight` (a
+    /// weight that is not positive and finite adds nothing).
+    pub fn add(&mut self, pose: &Pose, weight: f64) {
         let lengths = bone_lengths(pose);
-        if lengths.iter().all(|l| l.is_finite()) {
+        if weight > 0.0 && weight.is_finite() && lengths.iter().all(|l| l.is_finite()) {
             for (sum, length) in self.sums.iter_mut().zip(lengths) {
-                *sum += length;
+                *sum += weight * length;
             }
-            self.count += 1;
+            self.weight += weight;
         }
     }
 
-    /// The mean bone lengths, or `None` before any skeleton was added.
+    /// The weighted mean bone lengths, or `None` before any skeleton was added.
     pub fn mean(&self) -> Option<[f64; BONE_COUNT]> {
-        (self.count > 0).then(|| self.sums.map(|sum| sum / f64::from(self.count)))
+        (self.weight > 0.0).then(|| self.sums.map(|sum| sum / self.weight))
     }
 }
 
@@ -214,6 +216,26 @@ mod tests {
 
     fn constant_pose(v: Vector3<f64>) -> Pose {
         [v; JOINT_COUNT]
+    }
+
+    #[test]
+    fn the_bone_prior_is_the_weighted_mean_and_ignores_unusable_weights() {
+        let skeleton = |scale: f64| -> Pose {
+            std::array::from_fn(|j| Vector3::new(0.0, 0.0, scale * j as f64))
+        };
+        let mut prior = BoneLengthPrior::default();
+        assert!(prior.mean().is_none());
+        prior.add(&skeleton(1.0), 3.0);
+        prior.add(&skeleton(2.0), 1.0);
+        prior.add(&skeleton(50.0), 0.0);
+        prior.add(&skeleton(50.0), f64::NAN);
+        prior.add(&skeleton(50.0), -1.0);
+        let lengths = bone_lengths(&skeleton(1.0));
+        let mean = prior.mean().unwrap();
+        for (bone, (&m, &l)) in mean.iter().zip(&lengths).enumerate() {
+            // (3·l + 1·2l) / 4 = 1.25 l
+            assert!((m - 1.25 * l).abs() < 1e-12, "bone {bone}: {m} vs {l}");
+        }
     }
 
     #[test]

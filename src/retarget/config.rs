@@ -153,14 +153,14 @@ impl Default for WristConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct UncertaintyConfig {
-    /// At or below this trace the arm moves at full speed. Default 0.01 m² (about 6 cm per axis): the first round
-    /// value above the 99.9th percentile of this measure for `hpstm` and `hpstm-k2` with the calibrated covariance
-    /// of `hpstm-bodies` (assets/models/hpstm-bodies.json, `covariance_calibration`) over every evaluation with
-    /// ordinary noise — Bandai test performers, raw-CMU clip and demo skeleton, profiles `complex` and `blazepose` —
-    /// whose largest is 8.0e-3 m² (`right_arm_trace_p999_m2` of `esfp eval`): ordinary noise slows the arm on fewer
-    /// than 1 frame in 1000, an arm the estimator guesses (its input jumping 10-20 cm) at once
-    /// (tests/hpstm_uncertainty.rs). With the default file `hpstm.onnx` (uncalibrated) the same percentile stays
-    /// below it for `hpstm` and reaches 1.4e-2 m² for `hpstm-k2` on the demo skeleton with `blazepose` noise.
+    /// At or below this trace the arm moves at full speed. Default 0.01 m² (about 6 cm per axis): a round value
+    /// above the 99.9th percentile of this measure for `hpstm` with the calibrated covariance of `hpstm-bodies`
+    /// (assets/models/hpstm-bodies.json, `covariance_calibration`) over every evaluation with ordinary noise —
+    /// Bandai test performers, raw-CMU clip and demo skeleton, profiles `complex` and `blazepose` — whose largest is
+    /// 4.1e-3 m² (`right_arm_trace_p999_m2` of `esfp eval`): ordinary noise slows the arm on fewer than 1 frame in
+    /// 1000, an arm the estimator guesses (its input jumping 10-20 cm) at once (tests/hpstm_uncertainty.rs).
+    /// `hpstm-k2`, which sees two frames ahead, reaches 1.05e-2 and 1.28e-2 m² on the test performers (`complex`,
+    /// `blazepose`): with it ordinary noise slows the arm on a few frames in 1000.
     pub slow_trace_m2: f64,
     /// At or above this trace the arm holds; in between the speed falls linearly. Default 0.025 m² (about 9 cm per
     /// axis), 2.5 × the slow threshold.

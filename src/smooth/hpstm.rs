@@ -120,6 +120,10 @@ pub struct HpstmConfig {
     pub residual_weight: Option<f64>,
     /// τ of [`RESIDUAL_FRAMES`], m²: `covariance_calibration.residual_floor_m2` of the card where `None`.
     pub residual_floor_m2: Option<f64>,
+    /// p of the bone-length prior's window weight fᵖ, f the share of a window's frames that are real (not the
+    /// repeated first or last pose a window at the stream's start or end is padded with): `bone_prior.exponent` of
+    /// the card where `None`, 0 (every window alike) where the card has none.
+    pub bone_prior_exponent: Option<f64>,
 }
 
 /// Frames over which the reported covariance also sees how far the raw input strays from the smoothed pose. With
@@ -144,6 +148,7 @@ impl Default for HpstmConfig {
             covariance_scale: None,
             residual_weight: None,
             residual_floor_m2: None,
+            bone_prior_exponent: None,
         }
     }
 }
@@ -166,6 +171,16 @@ pub fn card_residual_weight(model: &Path) -> f64 {
 /// The card's residual floor τ (see [`RESIDUAL_FRAMES`]), m²; 0 without one.
 pub fn card_residual_floor_m2(model: &Path) -> f64 {
     card_calibration(model, "residual_floor_m2").unwrap_or(0.0)
+}
+
+/// The card's bone-prior exponent ([`HpstmConfig::bone_prior_exponent`]): 0 without a card or key.
+pub fn card_bone_prior_exponent(model: &Path) -> f64 {
+    std::fs::read_to_string(model.with_extension("json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .and_then(|card| card["bone_prior"]["exponent"].as_f64())
+        .filter(|value| value.is_finite() && *value >= 0.0)
+        .unwrap_or(0.0)
 }
 
 fn card_calibration(model: &Path, key: &str) -> Option<f64> {
@@ -293,12 +308,16 @@ impl Hpstm {
         let residual_floor_m2 = config
             .residual_floor_m2
             .unwrap_or_else(|| card_residual_floor_m2(&config.model));
+        let bone_prior_exponent = config
+            .bone_prior_exponent
+            .unwrap_or_else(|| card_bone_prior_exponent(&config.model));
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
                 covariance_scale: Some(covariance_scale),
                 residual_weight: Some(residual_weight),
                 residual_floor_m2: Some(residual_floor_m2),
+                bone_prior_exponent: Some(bone_prior_exponent),
                 ..config
             },
             session,
@@ -429,7 +448,16 @@ impl Hpstm {
         for window in 0..count {
             let end = self.queued_ends[window];
             if inferred && let Some(centre) = self.joints_out.get(window * WINDOW + WINDOW / 2) {
-                self.bone_prior.add(centre);
+                // A window reaching before the stream's first frame, or past its newest by more than the
+                // look-ahead leaves in mid-stream, repeats a pose, and its skeleton is the worse for it; in a clip
+                // of a few seconds those windows are a large share of the mean, so each window counts by its real
+                // frames over a mid-stream window's (all of them with the full look-ahead, k + 1 with k).
+                let first = end.saturating_sub(FULL_LOOKAHEAD as u64);
+                let real = (end.min(last_real) + 1).saturating_sub(first);
+                let mid_stream = (lookahead + 1).min(WINDOW);
+                let share = (real as f64 / mid_stream as f64).min(1.0);
+                let exponent = self.config.bone_prior_exponent.unwrap_or(0.0);
+                self.bone_prior.add(centre, share.powf(exponent));
             }
             for position in (FULL_LOOKAHEAD - lookahead)..WINDOW {
                 let Some(frame) = (end + position as u64).checked_sub(FULL_LOOKAHEAD as u64) else {
