@@ -120,9 +120,9 @@ pub struct HpstmConfig {
     pub residual_weight: Option<f64>,
     /// τ of [`RESIDUAL_FRAMES`], m²: `covariance_calibration.residual_floor_m2` of the card where `None`.
     pub residual_floor_m2: Option<f64>,
-    /// p of the bone-length prior's window weight fᵖ, f the share of a window's frames that are real (not the
-    /// repeated first or last pose a window at the stream's start or end is padded with): `bone_prior.exponent` of
-    /// the card where `None`, 0 (every window alike) where the card has none.
+    /// p of the bone-length prior's window weight fᵖ, f a window's real frames (not the repeated first or last
+    /// pose a window at the stream's start or end is padded with) over a mid-stream window's: `bone_prior.exponent`
+    /// of the card where `None`, 0 (every window alike) where the card has none.
     pub bone_prior_exponent: Option<f64>,
 }
 
