@@ -127,15 +127,9 @@ impl EstimateConfig {
         }
     }
 
-    /// The intra-op threads a network gets: `threads` when set, else two where the machine has them. Measured on
-    /// the 2-core development machine (tai-chi video, runs interleaved): offline 92 against 61 frames/s (medians of
-    /// six), and with `--realtime` a frame's estimate p50 17 against 21 ms, its command latency p95 334.6–337.1
-    /// against 339.1–340.0 ms; the command logs are byte-identical either way.
+    /// The intra-op threads a network gets ([`intra_threads`] of `threads`).
     pub fn intra_threads(&self) -> usize {
-        if self.threads > 0 {
-            return self.threads;
-        }
-        std::thread::available_parallelism().map_or(1, |n| n.get().min(2))
+        intra_threads(self.threads)
     }
 
     /// BlazePose's settings from these.
@@ -147,6 +141,17 @@ impl EstimateConfig {
             intra_threads: self.intra_threads(),
         }
     }
+}
+
+/// The intra-op threads a network gets for a requested count: `requested` when set, else (0) two where the machine
+/// has them. Measured on the 2-core development machine (tai-chi video, runs interleaved): offline 92 against 61
+/// frames/s (medians of six), and with `--realtime` a frame's estimate p50 17 against 21 ms, its command latency p95
+/// 334.6–337.1 against 339.1–340.0 ms; the command logs are byte-identical either way.
+pub fn intra_threads(requested: usize) -> usize {
+    if requested > 0 {
+        return requested;
+    }
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(2))
 }
 
 /// The twin's check of every run's command log.

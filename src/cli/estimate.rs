@@ -105,11 +105,7 @@ fn open_source(args: &EstimateArgs) -> anyhow::Result<(Prefetch, String)> {
 }
 
 fn model(args: &EstimateArgs, camera: CameraModel) -> anyhow::Result<Box<dyn FrameModel>> {
-    let threads = esfp::config::EstimateConfig {
-        threads: args.threads,
-        ..esfp::config::EstimateConfig::default()
-    }
-    .intra_threads();
+    let threads = esfp::config::intra_threads(args.threads);
     Ok(match args.backend {
         Backend::Blazepose => {
             let config = BlazePoseConfig {

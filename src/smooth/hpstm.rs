@@ -160,38 +160,66 @@ pub const RAW_COVARIANCE_ENV: &str = "ESFP_HPSTM_RAW_COVARIANCE";
 /// `covariance_calibration.scale`): 1 when there is no card, no such key, or `$ESFP_HPSTM_RAW_COVARIANCE` is set.
 /// Fitted by `training/calibrate.py` so that the 2σ coverage on held-out bodies and noise is near a Gaussian's.
 pub fn card_covariance_scale(model: &Path) -> f64 {
-    card_calibration(model, "scale").unwrap_or(1.0)
+    ModelCard::beside(model).covariance_scale()
 }
 
 /// The card's residual weight (see [`RESIDUAL_FRAMES`]): 0 without a card, key, or with `$ESFP_HPSTM_RAW_COVARIANCE`.
 pub fn card_residual_weight(model: &Path) -> f64 {
-    card_calibration(model, "residual_weight").unwrap_or(0.0)
+    ModelCard::beside(model).residual_weight()
 }
 
 /// The card's residual floor τ (see [`RESIDUAL_FRAMES`]), m²; 0 without one.
 pub fn card_residual_floor_m2(model: &Path) -> f64 {
-    card_calibration(model, "residual_floor_m2").unwrap_or(0.0)
+    ModelCard::beside(model).residual_floor_m2()
 }
 
 /// The card's bone-prior exponent ([`HpstmConfig::bone_prior_exponent`]): 0 without a card or key.
 pub fn card_bone_prior_exponent(model: &Path) -> f64 {
-    std::fs::read_to_string(model.with_extension("json"))
-        .ok()
-        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-        .and_then(|card| card["bone_prior"]["exponent"].as_f64())
-        .filter(|value| value.is_finite() && *value >= 0.0)
-        .unwrap_or(0.0)
+    ModelCard::beside(model).bone_prior_exponent()
 }
 
-fn card_calibration(model: &Path, key: &str) -> Option<f64> {
-    if std::env::var_os(RAW_COVARIANCE_ENV).is_some() {
-        return None;
+/// The settings a model card gives the smoother, read once (a card holds every evaluation report, so it is large).
+struct ModelCard(Option<serde_json::Value>);
+
+impl ModelCard {
+    fn beside(model: &Path) -> Self {
+        ModelCard(
+            std::fs::read_to_string(model.with_extension("json"))
+                .ok()
+                .and_then(|text| serde_json::from_str(&text).ok()),
+        )
     }
-    std::fs::read_to_string(model.with_extension("json"))
-        .ok()
-        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-        .and_then(|card| card["covariance_calibration"][key].as_f64())
-        .filter(|value| value.is_finite() && *value >= 0.0)
+
+    /// A finite, non-negative number at `section.key`.
+    fn number(&self, section: &str, key: &str) -> Option<f64> {
+        self.0
+            .as_ref()
+            .and_then(|card| card[section][key].as_f64())
+            .filter(|value| value.is_finite() && *value >= 0.0)
+    }
+
+    fn calibration(&self, key: &str) -> Option<f64> {
+        if std::env::var_os(RAW_COVARIANCE_ENV).is_some() {
+            return None;
+        }
+        self.number("covariance_calibration", key)
+    }
+
+    fn covariance_scale(&self) -> f64 {
+        self.calibration("scale").unwrap_or(1.0)
+    }
+
+    fn residual_weight(&self) -> f64 {
+        self.calibration("residual_weight").unwrap_or(0.0)
+    }
+
+    fn residual_floor_m2(&self) -> f64 {
+        self.calibration("residual_floor_m2").unwrap_or(0.0)
+    }
+
+    fn bone_prior_exponent(&self) -> f64 {
+        self.number("bone_prior", "exponent").unwrap_or(0.0)
+    }
 }
 
 /// `$ESFP_HPSTM_MODEL`, else the model committed with the crate (`assets/models/hpstm.onnx`).
@@ -299,18 +327,19 @@ impl Hpstm {
         }
         let session = load_session(&config.model, config.threads.max(1))?;
         let batch = config.batch_windows.max(1);
+        let card = ModelCard::beside(&config.model);
         let covariance_scale = config
             .covariance_scale
-            .unwrap_or_else(|| card_covariance_scale(&config.model));
+            .unwrap_or_else(|| card.covariance_scale());
         let residual_weight = config
             .residual_weight
-            .unwrap_or_else(|| card_residual_weight(&config.model));
+            .unwrap_or_else(|| card.residual_weight());
         let residual_floor_m2 = config
             .residual_floor_m2
-            .unwrap_or_else(|| card_residual_floor_m2(&config.model));
+            .unwrap_or_else(|| card.residual_floor_m2());
         let bone_prior_exponent = config
             .bone_prior_exponent
-            .unwrap_or_else(|| card_bone_prior_exponent(&config.model));
+            .unwrap_or_else(|| card.bone_prior_exponent());
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
