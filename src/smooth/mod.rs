@@ -10,7 +10,6 @@ pub mod hpstm;
 pub mod kalman;
 pub mod one_euro;
 pub mod particle;
-pub mod precision_rts;
 pub mod savgol;
 
 use nalgebra::Matrix3;
@@ -133,13 +132,6 @@ pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn Smoother>, SmoothError> 
             },
             seed,
         ))),
-        other if other.starts_with("hpstm") && other.ends_with(precision_rts::SUFFIX) => {
-            let inner = by_name(other.trim_end_matches(precision_rts::SUFFIX), seed)?;
-            Ok(Box::new(precision_rts::PrecisionRts::new(
-                inner,
-                precision_rts::PrecisionRtsConfig::default(),
-            )))
-        }
         other => match hpstm::Hpstm::from_method_name(other, hpstm::registry_batch_windows()) {
             Some(built) => built
                 .map(|smoother| Box::new(smoother) as Box<dyn Smoother>)
@@ -149,12 +141,7 @@ pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn Smoother>, SmoothError> 
                 }),
             None => Err(SmoothError::UnknownMethod {
                 name: other.to_string(),
-                known: format!(
-                    "{}, {} (each of those also with `{}`)",
-                    METHODS.join(", "),
-                    hpstm::METHOD_NAMES.join(", "),
-                    precision_rts::SUFFIX
-                ),
+                known: format!("{}, {}", METHODS.join(", "), hpstm::METHOD_NAMES.join(", ")),
             }),
         },
     }
