@@ -33,7 +33,7 @@ fn smoother(lookahead_frames: usize, batch_windows: usize) -> Hpstm {
         threads: 1,
         ..HpstmConfig::default()
     })
-    .expect("assets/models/hpstm.onnx loads")
+    .expect("assets/models/hpstm-bodies.onnx loads")
 }
 
 fn bench(c: &mut Criterion) {

@@ -21,10 +21,11 @@ use crate::record::{RecordError, Recorder, RecorderSettings, SkeletonSource, fin
 use crate::skeleton::Pose;
 use crate::smooth::{SmoothError, Smoother, by_name};
 
-/// Smoothers `auto` tries, best first; the first one the registry can build is used (a learned one is skipped while
-/// its model is not installed). Measured on this demo (complex noise, seed 7, whole clip): noisy 54.7 mm MPJPE,
-/// Savitzky–Golay 25.7 mm, the committed `hpstm` 33.8 mm (it wins on real motion capture, 16 mm against 28 mm on the
-/// benchmark's test split, but "corrects" this synthetic skeleton towards the training rigs' proportions).
+/// Smoothers `auto` tries, in order; the first one the registry can build is used (a learned one is skipped while
+/// its model is not installed). Savitzky–Golay comes first because it is the project's default smoother: `hpstm`
+/// becomes the default only once it beats it on every evaluation the README names, with real video and other
+/// skeletons among them, not on this clip alone. On this demo (complex noise, seed 7, whole clip): noisy 54.7 mm
+/// MPJPE, Savitzky–Golay 25.7 mm, `hpstm` with the default model file 17.2 mm.
 pub const PREFERRED_SMOOTHERS: &[&str] = &["savgol", "hpstm"];
 
 /// What the demo did.

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One command: export the training data through the Rust CLI, train the smoother from scratch, export ONNX and
-# copy it to assets/models/hpstm.onnx. Usage: training/train.sh [MINUTES] (default 55; extra args go to train.py).
+# copy it to assets/models/hpstm-bodies.onnx (the default model file). Usage: training/train.sh [MINUTES] (default 55; extra args go to train.py).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -16,6 +16,6 @@ mkdir -p "$data"
 commit="$(git rev-parse HEAD)"
 training/.venv/bin/python training/train.py --data "$data" --out training/out/run --minutes "$minutes" "$@"
 mkdir -p assets/models
-cp training/out/run/hpstm.onnx assets/models/hpstm.onnx
+cp training/out/run/hpstm.onnx assets/models/hpstm-bodies.onnx
 training/.venv/bin/python training/model_card.py --run training/out/run --commit "$commit" \
-    --command "training/train.sh $minutes $*" --out assets/models/hpstm.json
+    --command "training/train.sh $minutes $*" --out assets/models/hpstm-bodies.json

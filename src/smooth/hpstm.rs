@@ -113,7 +113,7 @@ pub struct HpstmConfig {
     /// Re-impose one skeleton (the running mean of the windows' bone lengths) on every fused pose.
     pub constant_bones: bool,
     /// Factor on every reported covariance: the calibration of the model card next to the model file
-    /// (`covariance_calibration.scale` in `hpstm.json`), 1 where the card has none. `None`: read it from the card.
+    /// (`covariance_calibration.scale` in `hpstm-bodies.json`), 1 where the card has none. `None`: read it from the card.
     pub covariance_scale: Option<f64>,
     /// Weight of the local residual term (see [`RESIDUAL_FRAMES`]): `covariance_calibration.residual_weight` of the
     /// card where `None`, 0 where the card has none.
@@ -222,14 +222,16 @@ impl ModelCard {
     }
 }
 
-/// `$ESFP_HPSTM_MODEL`, else the model committed with the crate (`assets/models/hpstm.onnx`).
+/// `$ESFP_HPSTM_MODEL`, else the model committed with the crate (`assets/models/hpstm-bodies.onnx`, trained on many
+/// bodies; `assets/models/hpstm.onnx`, the first model, trained on the clips' own skeletons, stays beside it for
+/// comparison).
 pub fn default_model_path() -> PathBuf {
     std::env::var_os(MODEL_ENV)
         .map(PathBuf::from)
         .unwrap_or_else(|| {
             PathBuf::from(concat!(
                 env!("CARGO_MANIFEST_DIR"),
-                "/assets/models/hpstm.onnx"
+                "/assets/models/hpstm-bodies.onnx"
             ))
         })
 }

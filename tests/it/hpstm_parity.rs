@@ -36,9 +36,14 @@ fn poses(value: &serde_json::Value) -> Vec<Pose> {
         .collect()
 }
 
+/// The model the fixture of [`fixture`] was written from: the first one, trained on the clips' own skeletons (the
+/// default file is hpstm-bodies.onnx, checked against its own fixture below).
+const FIRST_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/hpstm.onnx");
+
 /// The smoother as the reference fusion computes it: fused poses as fusion gives them (no skeleton re-imposed).
 fn smoother(lookahead_frames: usize, fusion: Fusion, batch_windows: usize) -> Hpstm {
     Hpstm::new(HpstmConfig {
+        model: FIRST_MODEL.into(),
         lookahead_frames,
         fusion,
         batch_windows,
@@ -198,6 +203,7 @@ fn constant_bones_keep_one_skeleton_and_stay_near_the_fused_pose() {
             .map(|f| f.pose)
             .collect();
         let mut constrained = Hpstm::new(HpstmConfig {
+            model: FIRST_MODEL.into(),
             lookahead_frames: lookahead,
             constant_bones: true,
             covariance_scale: Some(1.0),
