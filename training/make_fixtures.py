@@ -105,6 +105,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--checkpoint", type=Path, required=True)
     parser.add_argument("--fixtures", type=Path, required=True)
+    parser.add_argument("--model", default="assets/models/hpstm.onnx",
+                        help="the committed file the checkpoint was exported to (recorded in the fixture)")
     args = parser.parse_args()
     args.fixtures.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(FIXTURE_POSE_SEED)
@@ -131,7 +133,7 @@ def main():
             fused[name] = fuse_reference(joints, cov, frames, lookahead, precision).round(7).tolist()
     fixture = {
         "generated_by": "training/make_fixtures.py",
-        "model": "assets/models/hpstm.onnx",
+        "model": args.model,
         "tolerance_m": 1e-4,
         "noisy_m": noisy_np.tolist(),
         "raw_windows": {"ends": [5, 20], "joints_m": joints[[5, 20]].round(7).tolist(),

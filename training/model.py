@@ -370,11 +370,34 @@ class DecoderLayer(nn.Module):
         return x + self.ff(self.norm3(x))
 
 
+# Per window position: log |r|² per joint, its window mean per joint, and the same two for the mean of r over joints.
+EVIDENCE_FEATURES = 2 * JOINTS + 2
+
+
+def noise_evidence(noisy: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+    """What the window shows of its noise, [B, T, EVIDENCE_FEATURES], from the canonical noisy input and the
+    smoothed joints [B, T, 24, 3] (metres): r = noisy - smoothed is the part the network removed. The network's
+    decoder features are trained to be the same whatever the noise (they carry the pose), so a covariance read
+    from them alone is one value for every noise; r says how much noise there was at each joint and frame, and its
+    mean over the joints how much of it moved the whole body at once (a monocular depth error), which a smoother
+    cannot tell from motion. Logarithms of squared metres, shifted to about zero for centimetre noise."""
+    r = noisy - joints
+    own = torch.log((r * r).sum(-1) + 1e-6) + 9.0  # [B, T, 24]
+    shared_r = r.mean(dim=2)
+    shared = torch.log((shared_r * shared_r).sum(-1, keepdim=True) + 1e-6) + 9.0  # [B, T, 1]
+    window_own = own.mean(dim=1, keepdim=True).expand_as(own)
+    window_shared = shared.mean(dim=1, keepdim=True).expand_as(shared)
+    return torch.cat([own, window_own, shared, window_shared], -1) * 0.5
+
+
 class Hpstm(nn.Module):
     def __init__(self, dim=128, heads=4, encoder_layers=3, decoder_layers=3, ff=256, window=WINDOW,
-                 rest_directions: torch.Tensor | None = None, initial_rank: int = 192, adaptive_rest: bool = True):
+                 rest_directions: torch.Tensor | None = None, initial_rank: int = 192, adaptive_rest: bool = True,
+                 evidence_head: bool = False):
         super().__init__()
         self.window = window
+        # False rebuilds models whose covariance head saw the decoder's features only (see `noise_evidence`).
+        self.has_evidence_head = evidence_head
         # False rebuilds models trained before the per-window layout (`window_rest`) existed.
         self.adaptive_rest = adaptive_rest
         rest = default_rest_directions() if rest_directions is None else rest_directions.float()
@@ -404,6 +427,13 @@ class Hpstm(nn.Module):
             bias = self.covariance_head.bias.view(JOINTS, 6)
             bias.zero_()
             bias[:, :3] = 0.5  # softplus(0.5) ~ 1 cm standard deviation to start with
+        if evidence_head:
+            # A correction to the covariance head's output from the decoder's features and the noise evidence;
+            # zero at the start, so that a model it is added to begins as it was.
+            self.evidence_head = nn.Sequential(nn.Linear(dim + EVIDENCE_FEATURES, 64), nn.GELU(),
+                                               nn.Linear(64, JOINTS * 6))
+            nn.init.zeros_(self.evidence_head[2].weight)
+            nn.init.zeros_(self.evidence_head[2].bias)
 
     def window_rest(self, initial: torch.Tensor) -> torch.Tensor:
         """Rest directions per window, components first [3, B, 1, 24]: the fixed ones, but for the children of the
@@ -509,7 +539,11 @@ class Hpstm(nn.Module):
         root = to_components(initial[:, :, 0] + root_offset)
         joints = from_components(_forward_kinematics(root, local, lengths.unsqueeze(1), rest))
 
-        raw = self.covariance_head(q).reshape(-1, self.window, JOINTS, 6)
+        raw = self.covariance_head(q)
+        if self.has_evidence_head:
+            features = noise_evidence(x, joints)
+            raw = raw + self.evidence_head(torch.cat([q.expand(features.shape[0], -1, -1), features], -1))
+        raw = raw.reshape(-1, self.window, JOINTS, 6)
         entries = torch.cat([F.softplus(raw[..., :3]) + 1e-6, raw[..., 3:]], -1)
         cholesky = _linear_map(_CHOLESKY, to_components(entries), 3) * 0.01  # centimetres -> metres
         covariance_canonical = mm3(cholesky, transpose3(cholesky))

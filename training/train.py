@@ -4,8 +4,9 @@ Curriculum (../shared/design/SMOOTHING.md), scheduled by wall-clock time because
   stage 1: clean input, position loss only;
   stage 2: fresh noise every batch (mostly the complex profile, some of the milder train profile), position +
            velocity + acceleration + bone-length losses; early stopping on validation MPJPE;
-  stage 3: the covariance head with the Gaussian NLL (on detached errors, so it calibrates without moving the
-           means); AdamW re-initialised, 1e-5 for the trunk.
+  stage 3: the covariance heads with the Gaussian NLL (on detached errors, so it calibrates without moving the
+           means); AdamW re-initialised, 1e-5 for the trunk. The heads read the decoder's features and the noise
+           evidence of the window (model.noise_evidence).
 """
 
 import argparse
@@ -157,6 +158,8 @@ def main():
                         help="train on the clips' own skeletons only (no retargeting onto drawn bodies)")
     parser.add_argument("--blazepose-layout", type=float, default=0.3,
                         help="fraction of windows given the estimator's joint layout (estimate::smpl)")
+    parser.add_argument("--no-evidence-head", action="store_true",
+                        help="the covariance from the decoder's features only (model.noise_evidence not used)")
     parser.add_argument("--fixed-rest", action="store_true",
                         help="one rest layout for every window instead of the window's own (Hpstm.window_rest)")
     args = parser.parse_args()
@@ -198,7 +201,8 @@ def main():
                                                    bodies=bodies)
     rest = derive_rest_directions(train.joints, 50000, args.seed)
     model = Hpstm(args.dim, args.heads, args.layers, args.layers, args.ff, rest_directions=rest,
-                  initial_rank=args.rank, adaptive_rest=not args.fixed_rest)
+                  initial_rank=args.rank, adaptive_rest=not args.fixed_rest,
+                  evidence_head=not args.no_evidence_head)
     fit_initial_regression(model, sampler, args.regression_windows)
     calibrate_lengths(model, sampler, 2048)
     log(f"parameters: {sum(p.numel() for p in model.parameters())}")
@@ -208,15 +212,17 @@ def main():
         f"k2 {per_position[WINDOW - 3]:.2f} k0 {per_position[WINDOW - 1]:.2f} mm")
 
     config = {"dim": args.dim, "heads": args.heads, "encoder_layers": args.layers, "decoder_layers": args.layers,
-              "ff": args.ff, "window": WINDOW, "initial_rank": args.rank, "adaptive_rest": not args.fixed_rest}
+              "ff": args.ff, "window": WINDOW, "initial_rank": args.rank, "adaptive_rest": not args.fixed_rest,
+              "evidence_head": not args.no_evidence_head}
     history = []
 
     def save(path: Path, extra: dict):
         torch.save({"config": config, "state": model.state_dict(), **extra}, path)
 
-    cov_params = list(model.covariance_head.parameters())
+    heads = ("covariance_head", "evidence_head")
+    cov_params = [p for n, p in model.named_parameters() if n.startswith(heads)]
     trunk_params = [p for n, p in model.named_parameters()
-                    if p.requires_grad and not n.startswith("covariance_head")]
+                    if p.requires_grad and not n.startswith(heads)]
     optimizer = torch.optim.AdamW(trunk_params, lr=args.lr, weight_decay=1e-4)
     stage = 1
     best = float("inf")
