@@ -370,24 +370,26 @@ class DecoderLayer(nn.Module):
         return x + self.ff(self.norm3(x))
 
 
-# Per window position: log |r|² per joint, its window mean per joint, and the same two for the mean of r over joints.
-EVIDENCE_FEATURES = 2 * JOINTS + 2
+# Per window: the window mean of log |r|² per joint, and the same for the mean of r over joints.
+EVIDENCE_FEATURES = JOINTS + 1
 
 
 def noise_evidence(noisy: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
-    """What the window shows of its noise, [B, T, EVIDENCE_FEATURES], from the canonical noisy input and the
-    smoothed joints [B, T, 24, 3] (metres): r = noisy - smoothed is the part the network removed. The network's
-    decoder features are trained to be the same whatever the noise (they carry the pose), so a covariance read
-    from them alone is one value for every noise; r says how much noise there was at each joint and frame, and its
-    mean over the joints how much of it moved the whole body at once (a monocular depth error), which a smoother
-    cannot tell from motion. Logarithms of squared metres, shifted to about zero for centimetre noise."""
+    """What the window shows of its noise, [B, T, EVIDENCE_FEATURES] (the same at every position), from the
+    canonical noisy input and the smoothed joints [B, T, 24, 3] (metres): r = noisy - smoothed is the part the
+    network removed. The network's decoder features are trained to be the same whatever the noise (they carry the
+    pose), so a covariance read from them alone is one value for every noise; r says how much noise each joint had
+    over the window, and its mean over the joints how much of it moved the whole body at once (a monocular depth
+    error), which a smoother cannot tell from motion. Window means of logarithms (of squared metres, shifted to
+    about zero for centimetre noise): a one-frame outlier moves them little, so the covariance does not jump from
+    frame to frame with the estimator's glitches, which would also make the precision-weighted fusion of the
+    windows jitter."""
     r = noisy - joints
     own = torch.log((r * r).sum(-1) + 1e-6) + 9.0  # [B, T, 24]
     shared_r = r.mean(dim=2)
     shared = torch.log((shared_r * shared_r).sum(-1, keepdim=True) + 1e-6) + 9.0  # [B, T, 1]
-    window_own = own.mean(dim=1, keepdim=True).expand_as(own)
-    window_shared = shared.mean(dim=1, keepdim=True).expand_as(shared)
-    return torch.cat([own, window_own, shared, window_shared], -1) * 0.5
+    window = torch.cat([own, shared], -1).mean(dim=1, keepdim=True)
+    return window.expand(-1, r.shape[1], -1) * 0.5
 
 
 class Hpstm(nn.Module):
