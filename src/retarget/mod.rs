@@ -752,9 +752,11 @@ mod tests {
 
     #[test]
     fn uncertain_frames_hold_the_arm() {
-        let mut r = Retargeter::new(RetargetConfig::default(), Shell).unwrap();
+        let config = RetargetConfig::default();
+        // A trace of 1.5 × the hold threshold on every joint.
+        let noisy = [Matrix3::identity() * (config.uncertainty.hold_trace_m2 * 0.5); JOINT_COUNT];
+        let mut r = Retargeter::new(config, Shell).unwrap();
         let pose = pose_with_arm([0.0; 3], [0.0, 0.0, 0.3], [0.0, 0.0, 0.6]);
-        let noisy = [Matrix3::identity() * 0.01; JOINT_COUNT];
         for _ in 0..30 {
             let tick = r.tick(Some(ArmObservation {
                 joints_in_human: &pose,

@@ -131,8 +131,8 @@ pub struct HpstmConfig {
 /// so that a one- or two-frame glitch such as a left/right swap, which the smoother already ignores, does not
 /// count), the reported covariance is s·Σ + w·max(0, e − τ)/3·I: only residual energy beyond what ordinary estimator
 /// noise gives (τ) counts, so the calibration s of ordinary noise stands, while a limb the estimator guesses — whose input jumps
-/// by 10-20 cm from frame to frame — raises the uncertainty at once and in proportion (the network's Σ hardly moves
-/// there: a window of wild input looks to it like noise it has learnt to average). s, w and τ are the card's
+/// by 10-20 cm from frame to frame — raises the uncertainty at once and in proportion (the network's Σ reads window
+/// means of the residual, so it rises over the windows that reach the guessed stretch, not at its first frame). s, w and τ are the card's
 /// calibration (`covariance_calibration`: `scale`, `residual_weight`, `residual_floor_m2`).
 pub const RESIDUAL_FRAMES: usize = 7;
 
@@ -158,7 +158,8 @@ pub const RAW_COVARIANCE_ENV: &str = "ESFP_HPSTM_RAW_COVARIANCE";
 
 /// The covariance calibration of the model card beside `model` (`X.onnx` → `X.json`, key
 /// `covariance_calibration.scale`): 1 when there is no card, no such key, or `$ESFP_HPSTM_RAW_COVARIANCE` is set.
-/// Fitted by `training/calibrate.py` so that the 2σ coverage on held-out bodies and noise is near a Gaussian's.
+/// Fitted on the validation performers so that the 2σ coverage there is near a Gaussian's (the card's
+/// `covariance_calibration.method` says how).
 pub fn card_covariance_scale(model: &Path) -> f64 {
     ModelCard::beside(model).covariance_scale()
 }
