@@ -49,9 +49,7 @@ def keep_folded_parameters(path: Path, model: Hpstm) -> None:
 def load_checkpoint(path: Path) -> Hpstm:
     checkpoint = torch.load(path)
     c = checkpoint["config"]
-    model = Hpstm(c["dim"], c["heads"], c["encoder_layers"], c["decoder_layers"], c["ff"], c["window"],
-                  initial_rank=c.get("initial_rank", 192), adaptive_rest=c.get("adaptive_rest", False),
-                  evidence_head=c.get("evidence_head", False))
+    model = Hpstm.from_config(c)
     model.load_state_dict(checkpoint["state"])
     return model.eval()
 

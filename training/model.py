@@ -437,6 +437,13 @@ class Hpstm(nn.Module):
             nn.init.zeros_(self.evidence_head[2].weight)
             nn.init.zeros_(self.evidence_head[2].bias)
 
+    @classmethod
+    def from_config(cls, c: dict) -> "Hpstm":
+        """The untrained model of an architecture as checkpoints and cards record it (`config`, `architecture`)."""
+        return cls(c["dim"], c["heads"], c["encoder_layers"], c["decoder_layers"], c["ff"], c["window"],
+                   initial_rank=c.get("initial_rank", 192), adaptive_rest=c.get("adaptive_rest", False),
+                   evidence_head=c.get("evidence_head", False))
+
     def window_rest(self, initial: torch.Tensor) -> torch.Tensor:
         """Rest directions per window, components first [3, B, 1, 24]: the fixed ones, but for the children of the
         pelvis and spine3, whose layout is the body's (hips beside or below the pelvis, collars on or off the

@@ -66,10 +66,7 @@ def weights_from_onnx(path: Path, architecture: dict) -> Hpstm:
             raise SystemExit(f"{path}: expected {JOINTS - 1} bone-direction constants, found {len(bones)}")
         state["rest"] = np.concatenate([[[0.0, 0.0, 1.0]], bones]).astype(np.float32)
 
-    model = Hpstm(architecture["dim"], architecture["heads"], architecture["encoder_layers"],
-                  architecture["decoder_layers"], architecture["ff"], architecture["window"],
-                  initial_rank=architecture["initial_rank"],
-                  adaptive_rest=architecture.get("adaptive_rest", False))
+    model = Hpstm.from_config(architecture)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     if missing:

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One command: export the training data through the Rust CLI, train the smoother from scratch, export ONNX and
-# copy it to assets/models/hpstm-bodies.onnx (the default model file). Usage: training/train.sh [MINUTES] (default 55; extra args go to train.py).
+# copy it to assets/models/hpstm-bodies.onnx (the default model file).
+# Usage: training/train.sh [MINUTES] (default 55; extra args go to train.py).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"

@@ -1,7 +1,7 @@
 """Trains the covariance of a committed smoother again, with the noise evidence (model.noise_evidence), and exports it.
 
-The trunk (everything that gives the joints) is read back from the ONNX file and frozen: the joints, the bone
-lengths and therefore every MPJPE of the card stay what they were; only the covariance changes. The old linear head
+The trunk (everything that gives the joints) is read back from the ONNX file and frozen: each window's joints and
+bone lengths stay what they were; fused poses change only through the precision weights of the fusion. The old linear head
 on the decoder's features is kept and trained on, and a small network on those features plus the evidence adds to
 it (starting at zero, so training starts from the committed model's covariance). Loss: the Gaussian NLL of single
 windows on detached errors, as in stage 3 of train.py, with the same noise mix, drawn bodies and occlusions.
@@ -27,6 +27,8 @@ from reexport import weights_from_onnx
 from train import coverage, gaussian_nll, log
 
 PROFILES = ("train", "complex", "blazepose")
+# The parameters this script trains; everything else is the frozen trunk.
+HEADS = ("covariance_head.", "evidence_head.")
 
 
 def main():
@@ -56,16 +58,13 @@ def main():
     architecture = dict(card["architecture"])
     base = weights_from_onnx(args.model, architecture)
     architecture["evidence_head"] = True
-    model = Hpstm(architecture["dim"], architecture["heads"], architecture["encoder_layers"],
-                  architecture["decoder_layers"], architecture["ff"], architecture["window"],
-                  initial_rank=architecture["initial_rank"], adaptive_rest=architecture.get("adaptive_rest", False),
-                  evidence_head=True)
+    model = Hpstm.from_config(architecture)
     missing, unexpected = model.load_state_dict(base.state_dict(), strict=False)
     if unexpected or any(not name.startswith("evidence_head.") for name in missing):
         raise SystemExit(f"weights do not fit: missing {missing}, unexpected {unexpected}")
-    trained = [p for n, p in model.named_parameters() if n.startswith(("covariance_head.", "evidence_head."))]
     for name, parameter in model.named_parameters():
-        parameter.requires_grad_(name.startswith(("covariance_head.", "evidence_head.")))
+        parameter.requires_grad_(name.startswith(HEADS))
+    trained = [p for p in model.parameters() if p.requires_grad]
 
     mix = {name: float(share) for name, share in (item.split(":") for item in args.mix.split(","))}
     if "blazepose" in mix:

@@ -4,7 +4,10 @@
 
 use std::process::Command;
 
-const CARD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/hpstm-bodies.json");
+const CARD: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/assets/models/hpstm-bodies.json"
+);
 
 fn row<'a>(report: &'a serde_json::Value, method: &str) -> &'a serde_json::Value {
     report["methods"]
