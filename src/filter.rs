@@ -120,9 +120,9 @@ impl FrameFusion {
 ///
 /// Each window's forward-kinematics decoder predicts one skeleton, so its poses have constant bones; fusing
 /// several windows (each with its own estimate) does not. Re-imposing one skeleton on the fused pose
-/// ([`crate::skeleton::with_bone_lengths`]) restores constant bones across the whole stream. The mean only uses
-/// windows already run, so it is causal and works when streaming; it settles within the first second. The caller
-/// weights each window (see [`crate::smooth::hpstm`]: windows padded beyond the stream count less).
+/// ([`crate::skeleton::nearest_with_bone_lengths`]) restores constant bones across the whole stream. The mean
+/// only uses windows already run, so it is causal and works when streaming; it settles within the first second.
+/// The caller weights each window (see [`crate::smooth::hpstm`]: windows padded beyond the stream count less).
 #[derive(Clone, Debug, Default)]
 pub struct BoneLengthPrior {
     sums: [f64; BONE_COUNT],

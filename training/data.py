@@ -49,10 +49,12 @@ class WindowSampler:
     """Draws random windows (clip-weighted by length) with fresh noise on every call."""
 
     def __init__(self, split: Split, seed: int, padded_fraction: float = 0.15, bodies=None,
-                 occlusion_probability: float = 0.0):
+                 occlusion_probability: float = 0.0, input_median: bool = False):
         """`bodies`: a `bodies.Bodies` that retargets every window onto a drawn body before noising (None: the
-        clips' own bodies)."""
+        clips' own bodies). `input_median`: the noisy input goes through `median_of_three`, as the Rust smoother
+        does when the model's card names that input filter."""
         self.split = split
+        self.input_median = input_median
         self.bodies = bodies
         self.occlusion_probability = occlusion_probability
         self.rng = np.random.default_rng(seed)
@@ -88,6 +90,8 @@ class WindowSampler:
                 noisy_segment[rows] = corrupt_named(clean_segment[rows], name, self.generator)
         if profiles is not None and self.occlusion_probability > 0:
             noisy_segment = occlude(noisy_segment, self.rng, self.occlusion_probability)
+        if self.input_median:
+            noisy_segment = median_of_three(noisy_segment, torch.from_numpy((seg > 0) & (seg < lengths[:, None] - 1)))
         frame = offsets[:, None] + np.arange(WINDOW)[None, :]
         frame_clamped = np.clip(frame, 0, lengths[:, None] - 1)
         in_segment = torch.from_numpy(frame_clamped - offsets[:, None] + NOISE_MARGIN)
@@ -96,6 +100,16 @@ class WindowSampler:
         clean = clean_segment[rows, in_segment]
         valid = torch.from_numpy(frame == frame_clamped)
         return noisy, clean, valid
+
+
+def median_of_three(noisy: torch.Tensor, interior: torch.Tensor) -> torch.Tensor:
+    """Per coordinate, the median of each frame and its two neighbours, [B, S, 24, 3] -> the same; frames where
+    `interior` [B, S] is False (a clip's first and last frame, which a stream passes on as they are) stay."""
+    out = noisy.clone()
+    middle = torch.stack([noisy[:, :-2], noisy[:, 1:-1], noisy[:, 2:]]).median(dim=0).values
+    keep = interior[:, 1:-1, None, None]
+    out[:, 1:-1] = torch.where(keep, middle, noisy[:, 1:-1])
+    return out
 
 
 # Limbs an occlusion hits: (shoulder, elbow, wrist, hand) and (hip, knee, ankle, foot) of either side.
@@ -125,7 +139,8 @@ def occlude(noisy: torch.Tensor, rng: np.random.Generator, probability: float) -
     return out
 
 
-def fixed_windows(split: Split, stride: int, limit: int, profile: str, seed: int, bodies=None):
+def fixed_windows(split: Split, stride: int, limit: int, profile: str, seed: int, bodies=None,
+                  input_median: bool = False):
     """A reproducible evaluation set: full windows every `stride` frames (on drawn bodies if `bodies`), noised
     once."""
     sampler = WindowSampler(split, seed, padded_fraction=0.0)
@@ -146,6 +161,10 @@ def fixed_windows(split: Split, stride: int, limit: int, profile: str, seed: int
         if bodies is not None:
             clean_segment = bodies.apply(clean_segment, rng)
         noisy_segment = corrupt_named(clean_segment, profile, generator)
+        if input_median:
+            raw = np.stack([o - NOISE_MARGIN + np.arange(span) for _, _, o in part])
+            lengths = np.array([n for _, n, _ in part])[:, None]
+            noisy_segment = median_of_three(noisy_segment, torch.from_numpy((raw > 0) & (raw < lengths - 1)))
         clean_all.append(clean_segment[:, NOISE_MARGIN : NOISE_MARGIN + WINDOW])
         noisy_all.append(noisy_segment[:, NOISE_MARGIN : NOISE_MARGIN + WINDOW])
     return torch.cat(noisy_all), torch.cat(clean_all)

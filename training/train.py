@@ -7,6 +7,10 @@ Curriculum (../shared/design/SMOOTHING.md), scheduled by wall-clock time because
   stage 3: the covariance heads with the Gaussian NLL (on detached errors, so it calibrates without moving the
            means); AdamW re-initialised, 1e-5 for the trunk. The heads read the decoder's features and the noise
            evidence of the window (model.noise_evidence).
+
+`--init FILE.onnx` continues from a committed model instead (architecture from the card beside it, weights read
+back from the graph): stage 1 and the initial regression are skipped, stage 2 starts at once. With `--select`
+naming several profiles, stage 2 keeps the checkpoint with the best mean validation MPJPE over them.
 """
 
 import argparse
@@ -22,6 +26,7 @@ from bodies import Bodies
 from data import WindowSampler, fixed_windows, load_split
 from export import export_onnx
 from noise import ESTIMATOR_MODELS, load_estimator_profile
+from reexport import weights_from_onnx
 from model import MULTI_CHILD_FRAMES, PARENTS, WINDOW, Hpstm, bone_vectors, default_rest_directions, \
     frame_from_children
 
@@ -162,6 +167,10 @@ def main():
                         help="the covariance from the decoder's features only (model.noise_evidence not used)")
     parser.add_argument("--fixed-rest", action="store_true",
                         help="one rest layout for every window instead of the window's own (Hpstm.window_rest)")
+    parser.add_argument("--init", type=Path,
+                        help="continue from this ONNX file (its card beside it) instead of starting from scratch")
+    parser.add_argument("--select", default="complex",
+                        help="validation profiles whose mean centre MPJPE picks the stage-2 checkpoint")
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -184,7 +193,7 @@ def main():
     args.out.mkdir(parents=True, exist_ok=True)
     budget = args.minutes * 60.0
     started = time.time()
-    stage1_end, stage2_end = 0.03 * budget, 0.85 * budget
+    stage1_end, stage2_end = (0.0 if args.init else 0.03 * budget), 0.85 * budget
 
     train = load_split(args.data, "train")
     validation = load_split(args.data, "validation")
@@ -195,25 +204,40 @@ def main():
         log(f"bodies: {json.dumps(bodies.describe())}")
     sampler = WindowSampler(train, args.seed, bodies=bodies, occlusion_probability=args.occlusion)
     val_noisy, val_clean = fixed_windows(validation, stride=7, limit=args.val_windows, profile="complex", seed=12345)
+    # The complex set is the performers' own bodies (the history's figure since the first model); any other
+    # profile is measured on drawn bodies, where the cross-skeleton results live.
+    selection = args.select.split(",")
+    selection_sets = {p: (val_noisy, val_clean) if p == "complex" else
+                      fixed_windows(validation, stride=7, limit=args.val_windows, profile=p, seed=12345,
+                                    bodies=bodies)
+                      for p in selection}
 
     if bodies is not None:
         varied_noisy, varied_clean = fixed_windows(validation, stride=11, limit=300, profile="complex", seed=54321,
                                                    bodies=bodies)
-    rest = derive_rest_directions(train.joints, 50000, args.seed)
-    model = Hpstm(args.dim, args.heads, args.layers, args.layers, args.ff, rest_directions=rest,
-                  initial_rank=args.rank, adaptive_rest=not args.fixed_rest,
-                  evidence_head=not args.no_evidence_head)
-    fit_initial_regression(model, sampler, args.regression_windows)
-    calibrate_lengths(model, sampler, 2048)
+    if args.init:
+        config = dict(json.loads(args.init.with_suffix(".json").read_text())["architecture"])
+        model = weights_from_onnx(args.init, config).train()
+        log(f"continuing from {args.init}: {json.dumps(config)}")
+    else:
+        rest = derive_rest_directions(train.joints, 50000, args.seed)
+        model = Hpstm(args.dim, args.heads, args.layers, args.layers, args.ff, rest_directions=rest,
+                      initial_rank=args.rank, adaptive_rest=not args.fixed_rest,
+                      evidence_head=not args.no_evidence_head)
+        fit_initial_regression(model, sampler, args.regression_windows)
+        calibrate_lengths(model, sampler, 2048)
+        config = {"dim": args.dim, "heads": args.heads, "encoder_layers": args.layers,
+                  "decoder_layers": args.layers, "ff": args.ff, "window": WINDOW, "initial_rank": args.rank,
+                  "adaptive_rest": not args.fixed_rest, "evidence_head": not args.no_evidence_head}
     log(f"parameters: {sum(p.numel() for p in model.parameters())}")
     per_position = mpjpe_per_position(model, val_noisy, val_clean)
     noisy_mm = (val_noisy - val_clean).norm(dim=-1).mean().item() * 1000
     log(f"validation (complex): noisy {noisy_mm:.2f} mm; initial estimate centre {per_position[CENTRE]:.2f} "
         f"k2 {per_position[WINDOW - 3]:.2f} k0 {per_position[WINDOW - 1]:.2f} mm")
+    for profile in selection:
+        if profile != "complex":
+            log(f"validation ({profile}): centre {mpjpe_per_position(model, *selection_sets[profile])[CENTRE]:.2f} mm")
 
-    config = {"dim": args.dim, "heads": args.heads, "encoder_layers": args.layers, "decoder_layers": args.layers,
-              "ff": args.ff, "window": WINDOW, "initial_rank": args.rank, "adaptive_rest": not args.fixed_rest,
-              "evidence_head": not args.no_evidence_head}
     history = []
 
     def save(path: Path, extra: dict):
@@ -281,7 +305,14 @@ def main():
             last_eval = time.time()
             refresh_estimator_profiles()
             per_position = mpjpe_per_position(model, val_noisy, val_clean)
+            entry_extra = {}
             centre = per_position[CENTRE].item()
+            for profile in selection:
+                if profile != "complex":
+                    measured = mpjpe_per_position(model, *selection_sets[profile])[CENTRE].item()
+                    entry_extra[f"val_{profile}_centre_mm"] = measured
+            score = float(np.mean([centre if p == "complex" else entry_extra[f"val_{p}_centre_mm"]
+                                   for p in selection]))
             entry = {"step": step, "stage": stage, "minutes": (time.time() - started) / 60,
                      "val_centre_mm": centre, "val_k2_mm": per_position[WINDOW - 3].item(),
                      "val_k0_mm": per_position[WINDOW - 1].item(), "val_mean_mm": per_position.mean().item()}
@@ -290,11 +321,13 @@ def main():
                     CENTRE].item()
             if stage == 3:
                 entry["coverage_single_window"] = coverage(model, val_noisy[:500], val_clean[:500])
+            entry.update(entry_extra)
+            entry["selection_mm"] = score
             history.append(entry)
             log("validation " + json.dumps(entry))
             if stage == 2:
-                if centre < best - 0.05:
-                    best, since_best = centre, 0
+                if score < best - 0.05:
+                    best, since_best = score, 0
                     save(args.out / "best.pt", {"history": history})
                 else:
                     since_best += 1

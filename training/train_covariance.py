@@ -45,6 +45,9 @@ def main():
     parser.add_argument("--mix", default="complex:0.55,train:0.2,blazepose:0.25")
     parser.add_argument("--occlusion", type=float, default=0.08)
     parser.add_argument("--blazepose-layout", type=float, default=0.3)
+    parser.add_argument("--input-median", action="store_true",
+                        help="train on input through a per-coordinate median of three frames (data.median_of_three), "
+                             "the input filter the card's `input_filter` then names for the Rust smoother")
     parser.add_argument("--blazepose-profile", type=Path,
                         default=Path(__file__).resolve().parent.parent / "assets/models/noise_blazepose.json")
     args = parser.parse_args()
@@ -75,10 +78,12 @@ def main():
     train = load_split(args.data, "train")
     validation = load_split(args.data, "validation")
     bodies = Bodies(train.meta, blazepose_probability=args.blazepose_layout)
-    sampler = WindowSampler(train, args.seed, bodies=bodies, occlusion_probability=args.occlusion)
+    sampler = WindowSampler(train, args.seed, bodies=bodies, occlusion_probability=args.occlusion,
+                            input_median=args.input_median)
     names = list(mix)
     shares = np.array([mix[n] for n in names])
-    checks = {p: fixed_windows(validation, stride=13, limit=400, profile=p, seed=777, bodies=bodies)
+    checks = {p: fixed_windows(validation, stride=13, limit=400, profile=p, seed=777, bodies=bodies,
+                               input_median=args.input_median)
               for p in PROFILES}
     before = {p: coverage(model, *checks[p]) for p in PROFILES}
     log(f"single-window coverage before (1/2/3 sigma): {json.dumps(before)}")
@@ -107,14 +112,16 @@ def main():
                      "coverage_single_window": {p: coverage(model, *checks[p]) for p in PROFILES}}
             history.append(entry)
             log("validation " + json.dumps(entry))
-            torch.save({"config": architecture, "state": model.state_dict(), "history": history},
+            torch.save({"config": architecture, "state": model.state_dict(), "history": history,
+                        "input_median": args.input_median},
                        args.out / "final.pt")
     entry = {"step": step, "minutes": (time.time() - started) / 60,
              "coverage_single_window": {p: coverage(model, *checks[p]) for p in PROFILES}}
     history.append(entry)
     log("final " + json.dumps(entry))
     model.eval()
-    torch.save({"config": architecture, "state": model.state_dict(), "history": history}, args.out / "final.pt")
+    torch.save({"config": architecture, "state": model.state_dict(), "history": history,
+                "input_median": args.input_median}, args.out / "final.pt")
     export_onnx(model, args.out / "hpstm.onnx")
     noisy = checks["blazepose"][0][:8].numpy()
     difference = check_against_onnxruntime(model, args.out / "hpstm.onnx", noisy)

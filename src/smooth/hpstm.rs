@@ -26,7 +26,7 @@ use ort::value::TensorRef;
 
 use crate::filter::{BoneLengthPrior, FrameFusion, Fusion};
 use crate::native::NativeError;
-use crate::skeleton::{JOINT_COUNT, Pose, with_bone_lengths};
+use crate::skeleton::{JOINT_COUNT, Pose, nearest_with_bone_lengths};
 use crate::smooth::{SmoothedFrame, Smoother};
 
 /// Frames per model window.
@@ -110,7 +110,9 @@ pub struct HpstmConfig {
     pub batch_windows: usize,
     /// ONNX Runtime intra-op threads.
     pub threads: usize,
-    /// Re-impose one skeleton (the running mean of the windows' bone lengths) on every fused pose.
+    /// Re-impose one skeleton (the running mean of the windows' bone lengths) on every fused pose, as the nearest
+    /// pose with those lengths ([`nearest_with_bone_lengths`]: the correction spread over the body, not pushed
+    /// from the pelvis to the hands and feet).
     pub constant_bones: bool,
     /// Factor on every reported covariance: the calibration of the model card next to the model file
     /// (`covariance_calibration.scale` in `hpstm-bodies.json`), 1 where the card has none. `None`: read it from the card.
@@ -124,6 +126,10 @@ pub struct HpstmConfig {
     /// pose a window at the stream's start or end is padded with) over a mid-stream window's: `bone_prior.exponent`
     /// of the card where `None`, 0 (every window alike) where the card has none.
     pub bone_prior_exponent: Option<f64>,
+    /// Pass the input through a per-coordinate median of each frame and its two neighbours before the model (one
+    /// frame more look-ahead; a stream's first and last frame pass as they are): what a model trained on such input
+    /// expects, which its card says as `input_filter.median_frames` = 3. `None`: read it from the card.
+    pub input_median: Option<bool>,
 }
 
 /// Frames over which the reported covariance also sees how far the raw input strays from the smoothed pose. With
@@ -149,6 +155,7 @@ impl Default for HpstmConfig {
             residual_weight: None,
             residual_floor_m2: None,
             bone_prior_exponent: None,
+            input_median: None,
         }
     }
 }
@@ -220,6 +227,10 @@ impl ModelCard {
 
     fn bone_prior_exponent(&self) -> f64 {
         self.number("bone_prior", "exponent").unwrap_or(0.0)
+    }
+
+    fn input_median(&self) -> bool {
+        self.number("input_filter", "median_frames") == Some(3.0)
     }
 }
 
@@ -316,6 +327,8 @@ pub struct Hpstm {
     bone_prior: BoneLengthPrior,
     /// r rᵀ per joint of the last [`RESIDUAL_FRAMES`] emitted frames (r = raw input − smoothed pose).
     residuals: VecDeque<[Matrix3<f64>; JOINT_COUNT]>,
+    /// The newest raw poses (at most two) the input median has not passed on yet.
+    raw_tail: VecDeque<Pose>,
 }
 
 impl Hpstm {
@@ -343,6 +356,7 @@ impl Hpstm {
         let bone_prior_exponent = config
             .bone_prior_exponent
             .unwrap_or_else(|| card.bone_prior_exponent());
+        let input_median = config.input_median.unwrap_or_else(|| card.input_median());
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
@@ -350,6 +364,7 @@ impl Hpstm {
                 residual_weight: Some(residual_weight),
                 residual_floor_m2: Some(residual_floor_m2),
                 bone_prior_exponent: Some(bone_prior_exponent),
+                input_median: Some(input_median),
                 ..config
             },
             session,
@@ -365,6 +380,7 @@ impl Hpstm {
             failure: None,
             bone_prior: BoneLengthPrior::default(),
             residuals: VecDeque::with_capacity(RESIDUAL_FRAMES + 1),
+            raw_tail: VecDeque::with_capacity(3),
         })
     }
 
@@ -568,7 +584,7 @@ impl Hpstm {
                 Some((fused, mut covariance)) => {
                     let pose = match (self.config.constant_bones, self.bone_prior.mean()) {
                         (true, Some(lengths)) => {
-                            let constrained = with_bone_lengths(&fused, &lengths);
+                            let constrained = nearest_with_bone_lengths(&fused, &lengths);
                             // The reported point moved by δ from the fused Gaussian's mean; its second moment
                             // about the new point is Σ + δδᵀ, so the covariance stays honest about the move.
                             for ((sigma, before), after) in
@@ -624,10 +640,55 @@ impl Smoother for Hpstm {
     }
 
     fn lookahead_frames(&self) -> usize {
-        self.config.lookahead_frames
+        self.config.lookahead_frames + usize::from(self.input_median())
     }
 
     fn push(&mut self, pose: &Pose, out: &mut Vec<SmoothedFrame>) {
+        if !self.input_median() {
+            return self.push_filtered(pose, out);
+        }
+        self.raw_tail.push_back(*pose);
+        match self.raw_tail.len() {
+            // The first frame has no earlier neighbour and passes as it is.
+            2 if self.frames_pushed == 0 => {
+                let first = self.raw_tail[0];
+                self.push_filtered(&first, out);
+            }
+            3 => {
+                let middle =
+                    median_of_three(&self.raw_tail[0], &self.raw_tail[1], &self.raw_tail[2]);
+                self.raw_tail.pop_front();
+                self.push_filtered(&middle, out);
+            }
+            _ => {}
+        }
+    }
+
+    fn flush(&mut self, out: &mut Vec<SmoothedFrame>) {
+        if self.input_median() {
+            // The newest frame has no later neighbour and passes as it is.
+            if let Some(newest) = self.raw_tail.back().copied() {
+                if self.raw_tail.len() == 2 || self.frames_pushed == 0 {
+                    self.push_filtered(&newest, out);
+                }
+            }
+            self.raw_tail.clear();
+        }
+        self.flush_filtered(out);
+    }
+
+    fn reset(&mut self) {
+        self.raw_tail.clear();
+        self.reset_filtered();
+    }
+}
+
+impl Hpstm {
+    fn input_median(&self) -> bool {
+        self.config.input_median.unwrap_or(false)
+    }
+
+    fn push_filtered(&mut self, pose: &Pose, out: &mut Vec<SmoothedFrame>) {
         if self.history.len() == WINDOW {
             self.history.pop_front();
         }
@@ -645,7 +706,7 @@ impl Smoother for Hpstm {
         }
     }
 
-    fn flush(&mut self, out: &mut Vec<SmoothedFrame>) {
+    fn flush_filtered(&mut self, out: &mut Vec<SmoothedFrame>) {
         let Some(last) = self.last_real_frame() else {
             return;
         };
@@ -656,7 +717,7 @@ impl Smoother for Hpstm {
         self.emit_through(last, out);
     }
 
-    fn reset(&mut self) {
+    fn reset_filtered(&mut self) {
         self.history.clear();
         self.frames_pushed = 0;
         self.next_emit = 0;
@@ -670,6 +731,16 @@ impl Smoother for Hpstm {
         self.bone_prior.clear();
         self.residuals.clear();
     }
+}
+
+/// Per coordinate, the median of three poses.
+fn median_of_three(a: &Pose, b: &Pose, c: &Pose) -> Pose {
+    std::array::from_fn(|joint| {
+        Vector3::from_fn(|axis, _| {
+            let (x, y, z) = (a[joint][axis], b[joint][axis], c[joint][axis]);
+            x.max(y).min(x.min(y).max(z))
+        })
+    })
 }
 
 fn push_pose(input: &mut Vec<f32>, pose: &Pose) {

@@ -255,6 +255,66 @@ fn streaming_emits_each_frame_after_exactly_its_lookahead() {
     }
 }
 
+/// The input median: one frame more look-ahead, every frame out once and in order, and a one-frame glitch of the
+/// input (a joint 40 cm off) gone before the model sees it.
+#[test]
+fn the_input_median_removes_a_one_frame_glitch_for_one_frame_of_look_ahead() {
+    let clean = poses(&fixture()["noisy_m"]);
+    let with_median = |lookahead_frames| {
+        Hpstm::new(HpstmConfig {
+            input_median: Some(true),
+            ..smoother(lookahead_frames, Fusion::Precision, 1)
+                .config()
+                .clone()
+        })
+        .expect("the committed model loads")
+    };
+    for lookahead in [2, FULL_LOOKAHEAD] {
+        let mut model = with_median(lookahead);
+        assert_eq!(model.lookahead_frames(), lookahead + 1);
+        let mut out = Vec::new();
+        for (t, pose) in clean.iter().enumerate() {
+            model.push(pose, &mut out);
+            assert_eq!(
+                out.len(),
+                (t + 1).saturating_sub(lookahead + 1),
+                "k {lookahead} after frame {t}"
+            );
+        }
+        model.flush(&mut out);
+        assert!(out.iter().enumerate().all(|(i, f)| f.index == i as u64));
+        assert_eq!(out.len(), clean.len());
+    }
+    // A person standing still: with a glitch at frame 20 the median gives exactly the same input again.
+    let still = vec![clean[0]; 60];
+    let mut glitched = still.clone();
+    glitched[20][esfp::skeleton::joint::RIGHT_WRIST].x += 0.4;
+    let mut model = with_median(FULL_LOOKAHEAD);
+    let a: Vec<Pose> = smooth_clip(&mut model, &still)
+        .into_iter()
+        .map(|f| f.pose)
+        .collect();
+    let b: Vec<Pose> = smooth_clip(&mut model, &glitched)
+        .into_iter()
+        .map(|f| f.pose)
+        .collect();
+    assert!(
+        max_difference(&a, &b) < 1e-9,
+        "the glitch reached the output"
+    );
+    // Without the median the same glitch moves the output.
+    let mut plain = smoother(FULL_LOOKAHEAD, Fusion::Precision, 1);
+    let c: Vec<Pose> = smooth_clip(&mut plain, &still)
+        .into_iter()
+        .map(|f| f.pose)
+        .collect();
+    let d: Vec<Pose> = smooth_clip(&mut plain, &glitched)
+        .into_iter()
+        .map(|f| f.pose)
+        .collect();
+    assert!(max_difference(&c, &d) > 1e-3);
+}
+
 #[test]
 fn registry_names_and_errors() {
     assert!(esfp::smooth::by_name("hpstm-k2-uniform", 0).is_ok());
