@@ -667,10 +667,10 @@ impl Smoother for Hpstm {
     fn flush(&mut self, out: &mut Vec<SmoothedFrame>) {
         if self.input_median() {
             // The newest frame has no later neighbour and passes as it is.
-            if let Some(newest) = self.raw_tail.back().copied() {
-                if self.raw_tail.len() == 2 || self.frames_pushed == 0 {
-                    self.push_filtered(&newest, out);
-                }
+            if let Some(newest) = self.raw_tail.back().copied()
+                && (self.raw_tail.len() == 2 || self.frames_pushed == 0)
+            {
+                self.push_filtered(&newest, out);
             }
             self.raw_tail.clear();
         }
