@@ -167,6 +167,9 @@ def main():
                         help="the covariance from the decoder's features only (model.noise_evidence not used)")
     parser.add_argument("--fixed-rest", action="store_true",
                         help="one rest layout for every window instead of the window's own (Hpstm.window_rest)")
+    parser.add_argument("--input-median", action="store_true",
+                        help="the noisy input through a median of three frames (data.median_of_three), as the Rust "
+                             "smoother applies it when the card's input_filter says so")
     parser.add_argument("--init", type=Path,
                         help="continue from this ONNX file (its card beside it) instead of starting from scratch")
     parser.add_argument("--select", default="complex",
@@ -202,19 +205,21 @@ def main():
     bodies = None if args.own_bodies else Bodies(train.meta, blazepose_probability=args.blazepose_layout)
     if bodies is not None:
         log(f"bodies: {json.dumps(bodies.describe())}")
-    sampler = WindowSampler(train, args.seed, bodies=bodies, occlusion_probability=args.occlusion)
-    val_noisy, val_clean = fixed_windows(validation, stride=7, limit=args.val_windows, profile="complex", seed=12345)
+    sampler = WindowSampler(train, args.seed, bodies=bodies, occlusion_probability=args.occlusion,
+                            input_median=args.input_median)
+    val_noisy, val_clean = fixed_windows(validation, stride=7, limit=args.val_windows, profile="complex", seed=12345,
+                                         input_median=args.input_median)
     # The complex set is the performers' own bodies (the history's figure since the first model); any other
     # profile is measured on drawn bodies, where the cross-skeleton results live.
     selection = args.select.split(",")
     selection_sets = {p: (val_noisy, val_clean) if p == "complex" else
                       fixed_windows(validation, stride=7, limit=args.val_windows, profile=p, seed=12345,
-                                    bodies=bodies)
+                                    bodies=bodies, input_median=args.input_median)
                       for p in selection}
 
     if bodies is not None:
         varied_noisy, varied_clean = fixed_windows(validation, stride=11, limit=300, profile="complex", seed=54321,
-                                                   bodies=bodies)
+                                                   bodies=bodies, input_median=args.input_median)
     if args.init:
         config = dict(json.loads(args.init.with_suffix(".json").read_text())["architecture"])
         model = weights_from_onnx(args.init, config).train()
