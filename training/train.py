@@ -212,10 +212,14 @@ def main():
     # The complex set is the performers' own bodies (the history's figure since the first model); any other
     # profile is measured on drawn bodies, where the cross-skeleton results live.
     selection = args.select.split(",")
-    selection_sets = {p: (val_noisy, val_clean) if p == "complex" else
-                      fixed_windows(validation, stride=7, limit=args.val_windows, profile=p, seed=12345,
-                                    bodies=bodies, input_median=args.input_median)
-                      for p in selection}
+    other_sets = {p: fixed_windows(validation, stride=7, limit=args.val_windows, profile=p, seed=12345,
+                                   bodies=bodies, input_median=args.input_median)
+                  for p in selection if p != "complex"}
+
+    def other_centres() -> dict:
+        """Centre MPJPE (mm) on the selection's sets other than `complex`, keyed as the history records them."""
+        return {f"val_{p}_centre_mm": mpjpe_per_position(model, *windows)[CENTRE].item()
+                for p, windows in other_sets.items()}
 
     if bodies is not None:
         varied_noisy, varied_clean = fixed_windows(validation, stride=11, limit=300, profile="complex", seed=54321,
@@ -239,9 +243,8 @@ def main():
     noisy_mm = (val_noisy - val_clean).norm(dim=-1).mean().item() * 1000
     log(f"validation (complex): noisy {noisy_mm:.2f} mm; initial estimate centre {per_position[CENTRE]:.2f} "
         f"k2 {per_position[WINDOW - 3]:.2f} k0 {per_position[WINDOW - 1]:.2f} mm")
-    for profile in selection:
-        if profile != "complex":
-            log(f"validation ({profile}): centre {mpjpe_per_position(model, *selection_sets[profile])[CENTRE]:.2f} mm")
+    for key, centre in other_centres().items():
+        log(f"{key}: {centre:.2f}")
 
     history = []
 
@@ -310,14 +313,9 @@ def main():
             last_eval = time.time()
             refresh_estimator_profiles()
             per_position = mpjpe_per_position(model, val_noisy, val_clean)
-            entry_extra = {}
             centre = per_position[CENTRE].item()
-            for profile in selection:
-                if profile != "complex":
-                    measured = mpjpe_per_position(model, *selection_sets[profile])[CENTRE].item()
-                    entry_extra[f"val_{profile}_centre_mm"] = measured
-            score = float(np.mean([centre if p == "complex" else entry_extra[f"val_{p}_centre_mm"]
-                                   for p in selection]))
+            entry_extra = other_centres()
+            score = float(np.mean(list(entry_extra.values()) + ([centre] if "complex" in selection else [])))
             entry = {"step": step, "stage": stage, "minutes": (time.time() - started) / 60,
                      "val_centre_mm": centre, "val_k2_mm": per_position[WINDOW - 3].item(),
                      "val_k0_mm": per_position[WINDOW - 1].item(), "val_mean_mm": per_position.mean().item()}

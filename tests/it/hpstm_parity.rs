@@ -289,30 +289,23 @@ fn the_input_median_removes_a_one_frame_glitch_for_one_frame_of_look_ahead() {
     let still = vec![clean[0]; 60];
     let mut glitched = still.clone();
     glitched[20][esfp::skeleton::joint::RIGHT_WRIST].x += 0.4;
-    let mut model = with_median(FULL_LOOKAHEAD);
-    let a: Vec<Pose> = smooth_clip(&mut model, &still)
-        .into_iter()
-        .map(|f| f.pose)
-        .collect();
-    let b: Vec<Pose> = smooth_clip(&mut model, &glitched)
-        .into_iter()
-        .map(|f| f.pose)
-        .collect();
+    // How far the glitch moves the output of `model`.
+    let glitch_effect = |model: &mut Hpstm| {
+        let mut poses = |frames: &[Pose]| -> Vec<Pose> {
+            smooth_clip(model, frames)
+                .into_iter()
+                .map(|f| f.pose)
+                .collect()
+        };
+        let (a, b) = (poses(&still), poses(&glitched));
+        max_difference(&a, &b)
+    };
     assert!(
-        max_difference(&a, &b) < 1e-9,
+        glitch_effect(&mut with_median(FULL_LOOKAHEAD)) < 1e-9,
         "the glitch reached the output"
     );
     // Without the median the same glitch moves the output.
-    let mut plain = smoother(FULL_LOOKAHEAD, Fusion::Precision, 1);
-    let c: Vec<Pose> = smooth_clip(&mut plain, &still)
-        .into_iter()
-        .map(|f| f.pose)
-        .collect();
-    let d: Vec<Pose> = smooth_clip(&mut plain, &glitched)
-        .into_iter()
-        .map(|f| f.pose)
-        .collect();
-    assert!(max_difference(&c, &d) > 1e-3);
+    assert!(glitch_effect(&mut smoother(FULL_LOOKAHEAD, Fusion::Precision, 1)) > 1e-3);
 }
 
 #[test]
