@@ -198,10 +198,15 @@ struct OfflineAndReal {
     /// Kept alive until the caller has read the summary (it names the pty).
     emulate: Emulate,
     offline_log: std::path::PathBuf,
+    offline_summary: serde_json::Value,
     real_log: std::path::PathBuf,
-    summary_path: std::path::PathBuf,
+    real_summary: serde_json::Value,
     /// The real run's standard error.
     stderr: String,
+}
+
+fn read_summary(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 /// `esfp run INPUT` offline, then the same through `esfp emulate` with `--real` (both with `quick_config`); both
@@ -209,6 +214,7 @@ struct OfflineAndReal {
 fn offline_then_real(dir: &Path, input: &[OsString]) -> OfflineAndReal {
     let config = quick_config(dir);
     let offline_log = dir.join("offline.gcode");
+    let offline_summary_path = dir.join("offline.json");
     let offline = esfp()
         .arg("run")
         .args(input)
@@ -216,6 +222,8 @@ fn offline_then_real(dir: &Path, input: &[OsString]) -> OfflineAndReal {
         .arg(&config)
         .arg("--log")
         .arg(&offline_log)
+        .arg("--json")
+        .arg(&offline_summary_path)
         .output()
         .unwrap();
     assert!(
@@ -226,7 +234,7 @@ fn offline_then_real(dir: &Path, input: &[OsString]) -> OfflineAndReal {
 
     let emulate = Emulate::start();
     let real_log = dir.join("real.gcode");
-    let summary_path = dir.join("real.json");
+    let real_summary_path = dir.join("real.json");
     let real = esfp()
         .arg("run")
         .args(input)
@@ -235,7 +243,7 @@ fn offline_then_real(dir: &Path, input: &[OsString]) -> OfflineAndReal {
         .args(["--real", &emulate.path, "--log"])
         .arg(&real_log)
         .arg("--json")
-        .arg(&summary_path)
+        .arg(&real_summary_path)
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&real.stderr).into_owned();
@@ -243,10 +251,74 @@ fn offline_then_real(dir: &Path, input: &[OsString]) -> OfflineAndReal {
     OfflineAndReal {
         emulate,
         offline_log,
+        offline_summary: read_summary(&offline_summary_path),
         real_log,
-        summary_path,
+        real_summary: read_summary(&real_summary_path),
         stderr,
     }
+}
+
+/// The body of a logged move without its id and feedrate (`G0 X… Y… Z…`), or `None` for other lines.
+fn move_target(line: &str) -> Option<&str> {
+    let body = line.split_once(' ').map_or(line, |(_, body)| body);
+    body.starts_with("G0 ")
+        .then(|| body.split(" F").next().unwrap_or(body))
+}
+
+/// The real run sent what the offline run sent. On the wall clock the flow control decides with the device's
+/// answers as they come: under load an answer can come late enough that a newer target replaces a waiting one
+/// (`superseded`; the ids and the next move's F shift from there), or a tick is skipped (the targets differ from
+/// there, by design); offline the twin's own clock can make a target wait too. Byte for byte when neither run was
+/// held up at all; otherwise the start-up is the same and, without a skipped tick, every target the arm got is, in
+/// order, one the offline run sent, except at most as many as the offline run superseded itself.
+fn assert_real_sends_what_offline_sends(runs: &OfflineAndReal) {
+    let (real_lines, offline_lines) = (gcode_lines(&runs.real_log), gcode_lines(&runs.offline_log));
+    let (real, offline) = (&runs.real_summary, &runs.offline_summary);
+    let undisturbed = |summary: &serde_json::Value| {
+        summary["ticks_skipped"] == 0 && summary["superseded"] == 0 && summary["busy_e23"] == 0
+    };
+    if undisturbed(real) && undisturbed(offline) {
+        assert_eq!(real_lines, offline_lines);
+        return;
+    }
+    eprintln!(
+        "NOTE: the flow control held targets back (ticks skipped {}, superseded {} real vs {} offline, busy {} \
+         vs {}); comparing the start-up and the order of the targets",
+        real["ticks_skipped"],
+        real["superseded"],
+        offline["superseded"],
+        real["busy_e23"],
+        offline["busy_e23"]
+    );
+    let start_up = offline_lines
+        .iter()
+        .position(|l| l.ends_with("P2220"))
+        .unwrap();
+    assert_eq!(real_lines[..=start_up], offline_lines[..=start_up]);
+    if real["ticks_skipped"] != 0 {
+        return;
+    }
+    let offline_targets: Vec<&str> = offline_lines[start_up + 1..]
+        .iter()
+        .filter_map(|l| move_target(l))
+        .collect();
+    let mut next = 0;
+    let mut not_offline = Vec::new();
+    for target in real_lines[start_up + 1..]
+        .iter()
+        .filter_map(|l| move_target(l))
+    {
+        match offline_targets[next..].iter().position(|&t| t == target) {
+            Some(at) => next += at + 1,
+            None => not_offline.push(target),
+        }
+    }
+    let allowed = offline["superseded"].as_u64().unwrap() + offline["busy_e23"].as_u64().unwrap();
+    assert!(
+        not_offline.len() as u64 <= allowed,
+        "the arm got targets that are not, in order, the offline run's: {not_offline:?}\nreal \
+         {real_lines:?}\noffline {offline_lines:?}"
+    );
 }
 
 #[test]
@@ -255,35 +327,13 @@ fn run_real_through_esfp_emulate_sends_what_the_offline_run_sends() {
     let joints = dir.path().join("reach.json");
     write_joints(&joints);
     let input = [OsString::from("--joints"), joints.into_os_string()];
-    let OfflineAndReal {
-        emulate,
-        offline_log,
-        real_log,
-        summary_path,
-        ..
-    } = offline_then_real(dir.path(), &input);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
-    assert_eq!(summary["device"], format!("serial {}", emulate.path));
+    let runs = offline_then_real(dir.path(), &input);
+    let summary = &runs.real_summary;
+    assert_eq!(summary["device"], format!("serial {}", runs.emulate.path));
     assert_eq!(summary["rejected_e22"], 0);
     assert_eq!(summary["twin_rejected_e22"], 0);
     assert_eq!(summary["timed_out"], 0);
-    // Byte for byte the same commands, in the same order, with the same ids, unless the machine was so loaded
-    // that wall-clock ticks had to be skipped (then the targets differ from that tick on, by design).
-    let (real_lines, offline_lines) = (gcode_lines(&real_log), gcode_lines(&offline_log));
-    if summary["ticks_skipped"] == 0 {
-        assert_eq!(real_lines, offline_lines);
-    } else {
-        eprintln!(
-            "NOTE: {} wall-clock ticks were skipped under load; comparing the start-up only",
-            summary["ticks_skipped"]
-        );
-        let start_up = offline_lines
-            .iter()
-            .position(|l| l.ends_with("P2220"))
-            .unwrap();
-        assert_eq!(real_lines[..=start_up], offline_lines[..=start_up]);
-    }
+    assert_real_sends_what_offline_sends(&runs);
 }
 
 #[test]
@@ -356,31 +406,24 @@ fn run_real_from_images_streams_and_sends_what_the_offline_run_sends() {
         OsString::from("--images"),
         photos.into_os_string(),
     ];
-    let OfflineAndReal {
-        emulate,
-        offline_log,
-        real_log,
-        summary_path,
-        stderr,
-    } = offline_then_real(dir.path(), &input);
+    let runs = offline_then_real(dir.path(), &input);
     // Streamed on the wall clock (not estimated first), the twin mirroring the port.
-    assert!(stderr.contains("streaming to the arm on"), "{stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
-    assert_eq!(summary["device"], format!("serial {}", emulate.path));
+    assert!(
+        runs.stderr.contains("streaming to the arm on"),
+        "{}",
+        runs.stderr
+    );
+    let summary = &runs.real_summary;
+    assert_eq!(summary["device"], format!("serial {}", runs.emulate.path));
     assert_eq!(summary["frames_with_pose"], 2);
     assert_eq!(summary["rejected_e22"], 0);
     assert_eq!(summary["stop"]["returned_home"], true);
-    let (real_lines, offline_lines) = (gcode_lines(&real_log), gcode_lines(&offline_log));
+    let real_lines = gcode_lines(&runs.real_log);
     assert!(
         real_lines.iter().any(|l| l.contains("G0")),
         "{real_lines:?}"
     );
-    if summary["ticks_skipped"] == 0 {
-        assert_eq!(real_lines, offline_lines);
-    } else {
-        eprintln!("NOTE: wall-clock ticks were skipped under load; not comparing the streams");
-    }
+    assert_real_sends_what_offline_sends(&runs);
 }
 
 #[test]
