@@ -165,8 +165,8 @@ pub const RAW_COVARIANCE_ENV: &str = "ESFP_HPSTM_RAW_COVARIANCE";
 
 /// The covariance calibration of the model card beside `model` (`X.onnx` → `X.json`, key
 /// `covariance_calibration.scale`): 1 when there is no card, no such key, or `$ESFP_HPSTM_RAW_COVARIANCE` is set.
-/// Fitted on the validation performers so that the 2σ coverage there is near a Gaussian's (the card's
-/// `covariance_calibration.method` says how).
+/// Chosen so that the 2σ coverage lies within 64–84 % on every benchmark set of the card, the training performers'
+/// held-out ones and bodies the model was not trained on (the card's `covariance_calibration.method` says how).
 pub fn card_covariance_scale(model: &Path) -> f64 {
     ModelCard::beside(model).covariance_scale()
 }
