@@ -70,8 +70,7 @@ fn run_writes_the_summary_and_a_log_that_twin_replay_reproduces() {
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    let summary = read_json(&summary_path);
     for key in esfp::pipeline::SUMMARY_KEYS {
         assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
     }
@@ -96,8 +95,7 @@ fn run_writes_the_summary_and_a_log_that_twin_replay_reproduces() {
         "{}",
         String::from_utf8_lossy(&replay.stderr)
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&replay_path).unwrap()).unwrap();
+    let report = read_json(&replay_path);
     assert_eq!(report["rejected_e22"], summary["rejected_e22"]);
     assert_eq!(report["reach_violations"], summary["reach_violations"]);
     assert_eq!(report["commands"], summary["lines_sent"]);
@@ -174,6 +172,11 @@ impl Drop for Emulate {
     }
 }
 
+/// A JSON file the run wrote (its `--json` summary, a replay report).
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn gcode_lines(log: &Path) -> Vec<String> {
     std::fs::read_to_string(log)
         .unwrap()
@@ -203,10 +206,6 @@ struct OfflineAndReal {
     real_summary: serde_json::Value,
     /// The real run's standard error.
     stderr: String,
-}
-
-fn read_summary(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 /// `esfp run INPUT` offline, then the same through `esfp emulate` with `--real` (both with `quick_config`); both
@@ -251,9 +250,9 @@ fn offline_then_real(dir: &Path, input: &[OsString]) -> OfflineAndReal {
     OfflineAndReal {
         emulate,
         offline_log,
-        offline_summary: read_summary(&offline_summary_path),
+        offline_summary: read_json(&offline_summary_path),
         real_log,
-        real_summary: read_summary(&real_summary_path),
+        real_summary: read_json(&real_summary_path),
         stderr,
     }
 }
@@ -368,8 +367,7 @@ fn ctrl_c_during_a_real_run_stops_the_arm_and_returns_home() {
     assert!(stderr.contains("interrupted"), "{stderr}");
     assert!(stderr.contains("quick stop sent"), "{stderr}");
     assert!(stderr.contains("returned home yes"), "{stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    let summary = read_json(&summary_path);
     assert_eq!(summary["end"], "interrupted");
     let lines = gcode_lines(&log);
     let stop = lines.iter().position(|l| l.ends_with("M2000")).unwrap();
