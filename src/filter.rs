@@ -11,7 +11,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::skeleton::{BONE_COUNT, JOINT_COUNT, Pose, bone_lengths};
+use crate::skeleton::{BONE_COUNT, JOINT_COUNT, Pose, bone_lengths, bones};
 
 /// How predictions of one frame are combined.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -126,7 +126,7 @@ impl FrameFusion {
 #[derive(Clone, Debug, Default)]
 pub struct BoneLengthPrior {
     sums: [f64; BONE_COUNT],
-    weight: f64,
+    weights: [f64; BONE_COUNT],
 }
 
 impl BoneLengthPrior {
@@ -136,20 +136,47 @@ impl BoneLengthPrior {
     }
 
     /// Adds one predicted skeleton (any pose of a window: they all have the window's bones) with `weight` (a
-    /// weight that is not positive and finite adds nothing).
-    pub fn add(&mut self, pose: &Pose, weight: f64) {
+    /// weight that is not positive and finite adds nothing). With `covariances`, the window's predicted Σ of each
+    /// joint of that pose, each bone counts by `weight` over the variance of its length, uᵀ(Σ_parent + Σ_child)u
+    /// for u the bone's direction: only the part of either end's error along the bone lengthens or shortens it, so
+    /// a window that saw a limb end-on along the camera ray, where monocular depth is worst, says little about
+    /// that limb's length.
+    pub fn add(
+        &mut self,
+        pose: &Pose,
+        covariances: Option<&[Matrix3<f64>; JOINT_COUNT]>,
+        weight: f64,
+    ) {
         let lengths = bone_lengths(pose);
-        if weight > 0.0 && weight.is_finite() && lengths.iter().all(|l| l.is_finite()) {
-            for (sum, length) in self.sums.iter_mut().zip(lengths) {
-                *sum += weight * length;
+        if !(weight > 0.0 && weight.is_finite() && lengths.iter().all(|l| l.is_finite())) {
+            return;
+        }
+        for (bone, (parent, child)) in bones().enumerate() {
+            let precision = match covariances {
+                Some(sigma) => {
+                    let along = (pose[child] - pose[parent]).try_normalize(f64::EPSILON);
+                    let variance = along.map_or_else(
+                        || (sigma[parent] + sigma[child]).trace(),
+                        |u| (u.transpose() * (sigma[parent] + sigma[child]) * u)[(0, 0)],
+                    );
+                    1.0 / variance.max(MIN_VARIANCE_M2)
+                }
+                None => 1.0,
+            };
+            let w = weight * precision;
+            if w.is_finite() {
+                self.sums[bone] += w * lengths[bone];
+                self.weights[bone] += w;
             }
-            self.weight += weight;
         }
     }
 
     /// The weighted mean bone lengths, or `None` before any skeleton was added.
     pub fn mean(&self) -> Option<[f64; BONE_COUNT]> {
-        (self.weight > 0.0).then(|| self.sums.map(|sum| sum / self.weight))
+        self.weights
+            .iter()
+            .all(|w| *w > 0.0)
+            .then(|| std::array::from_fn(|bone| self.sums[bone] / self.weights[bone]))
     }
 }
 
@@ -225,11 +252,11 @@ mod tests {
         };
         let mut prior = BoneLengthPrior::default();
         assert!(prior.mean().is_none());
-        prior.add(&skeleton(1.0), 3.0);
-        prior.add(&skeleton(2.0), 1.0);
-        prior.add(&skeleton(50.0), 0.0);
-        prior.add(&skeleton(50.0), f64::NAN);
-        prior.add(&skeleton(50.0), -1.0);
+        prior.add(&skeleton(1.0), None, 3.0);
+        prior.add(&skeleton(2.0), None, 1.0);
+        prior.add(&skeleton(50.0), None, 0.0);
+        prior.add(&skeleton(50.0), None, f64::NAN);
+        prior.add(&skeleton(50.0), None, -1.0);
         let lengths = bone_lengths(&skeleton(1.0));
         let mean = prior.mean().unwrap();
         for (bone, (&m, &l)) in mean.iter().zip(&lengths).enumerate() {

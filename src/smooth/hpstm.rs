@@ -126,6 +126,10 @@ pub struct HpstmConfig {
     /// pose a window at the stream's start or end is padded with) over a mid-stream window's: `bone_prior.exponent`
     /// of the card where `None`, 0 (every window alike) where the card has none.
     pub bone_prior_exponent: Option<f64>,
+    /// Weight each window's bones in the bone-length prior by the precision of their lengths as the window
+    /// predicts it (see [`BoneLengthPrior::add`]) on top of fᵖ: `bone_prior.weighting` = `"length_precision"` in
+    /// the card where `None`; without it every bone of a window counts alike.
+    pub bone_prior_precision: Option<bool>,
     /// Pass the input through a per-coordinate median of each frame and its two neighbours before the model (one
     /// frame more look-ahead; a stream's first and last frame pass as they are): what a model trained on such input
     /// expects, which its card says as `input_filter.median_frames` = 3. `None`: read it from the card.
@@ -155,6 +159,7 @@ impl Default for HpstmConfig {
             residual_weight: None,
             residual_floor_m2: None,
             bone_prior_exponent: None,
+            bone_prior_precision: None,
             input_median: None,
         }
     }
@@ -227,6 +232,12 @@ impl ModelCard {
 
     fn bone_prior_exponent(&self) -> f64 {
         self.number("bone_prior", "exponent").unwrap_or(0.0)
+    }
+
+    fn bone_prior_precision(&self) -> bool {
+        self.0
+            .as_ref()
+            .is_some_and(|card| card["bone_prior"]["weighting"] == "length_precision")
     }
 
     fn input_median(&self) -> bool {
@@ -356,6 +367,9 @@ impl Hpstm {
         let bone_prior_exponent = config
             .bone_prior_exponent
             .unwrap_or_else(|| card.bone_prior_exponent());
+        let bone_prior_precision = config
+            .bone_prior_precision
+            .unwrap_or_else(|| card.bone_prior_precision());
         let input_median = config.input_median.unwrap_or_else(|| card.input_median());
         Ok(Self {
             config: HpstmConfig {
@@ -364,6 +378,7 @@ impl Hpstm {
                 residual_weight: Some(residual_weight),
                 residual_floor_m2: Some(residual_floor_m2),
                 bone_prior_exponent: Some(bone_prior_exponent),
+                bone_prior_precision: Some(bone_prior_precision),
                 input_median: Some(input_median),
                 ..config
             },
@@ -496,6 +511,11 @@ impl Hpstm {
         for window in 0..count {
             let end = self.queued_ends[window];
             if inferred && let Some(centre) = self.joints_out.get(window * WINDOW + WINDOW / 2) {
+                let centre_covariance = if self.config.bone_prior_precision == Some(true) {
+                    self.covariances_out.get(window * WINDOW + WINDOW / 2)
+                } else {
+                    None
+                };
                 // A window reaching before the stream's first frame, or past its newest by more than the
                 // look-ahead leaves in mid-stream, repeats a pose, and its skeleton is the worse for it; in a clip
                 // of a few seconds those windows are a large share of the mean, so each window counts by its real
@@ -505,7 +525,8 @@ impl Hpstm {
                 let mid_stream = (lookahead + 1).min(WINDOW);
                 let share = (real as f64 / mid_stream as f64).min(1.0);
                 let exponent = self.config.bone_prior_exponent.unwrap_or(0.0);
-                self.bone_prior.add(centre, share.powf(exponent));
+                self.bone_prior
+                    .add(centre, centre_covariance, share.powf(exponent));
             }
             for position in (FULL_LOOKAHEAD - lookahead)..WINDOW {
                 let Some(frame) = (end + position as u64).checked_sub(FULL_LOOKAHEAD as u64) else {
