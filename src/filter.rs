@@ -121,8 +121,10 @@ impl FrameFusion {
 /// Each window's forward-kinematics decoder predicts one skeleton, so its poses have constant bones; fusing
 /// several windows (each with its own estimate) does not. Re-imposing one skeleton on the fused pose
 /// ([`crate::skeleton::nearest_with_bone_lengths`]) restores constant bones across the whole stream. The mean
-/// only uses windows already run, so it is causal and works when streaming; it settles within the first second.
-/// The caller weights each window (see [`crate::smooth::hpstm`]: windows padded beyond the stream count less).
+/// only uses windows already run, so it is causal and works when streaming. The caller weights each window (see
+/// [`crate::smooth::hpstm`]: windows padded beyond the stream count less) and may pass the window's covariances,
+/// which weight each bone by how well that window knows its length ([`BoneLengthPrior::add`]): a performer whose
+/// first seconds hold their arms end-on to the camera would otherwise keep the lengths of those seconds for long.
 #[derive(Clone, Debug, Default)]
 pub struct BoneLengthPrior {
     sums: [f64; BONE_COUNT],
@@ -262,6 +264,27 @@ mod tests {
         for (bone, (&m, &l)) in mean.iter().zip(&lengths).enumerate() {
             // (3·l + 1·2l) / 4 = 1.25 l
             assert!((m - 1.25 * l).abs() < 1e-12, "bone {bone}: {m} vs {l}");
+        }
+    }
+
+    #[test]
+    fn the_bone_prior_weighs_a_length_by_the_variance_along_its_bone() {
+        // Every joint on the z axis, so every bone points along z.
+        let skeleton = |scale: f64| -> Pose {
+            std::array::from_fn(|j| Vector3::new(0.0, 0.0, scale * j as f64))
+        };
+        // Window A is unsure across its bones but sure along them (length variance 2 × 1e-4 m²); window B the
+        // other way round (2 × 3e-4 m²), though its trace is 50 times smaller: A must count three times as much.
+        let across = [Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-4)); JOINT_COUNT];
+        let along = [Matrix3::from_diagonal(&Vector3::new(1e-5, 1e-5, 3e-4)); JOINT_COUNT];
+        let mut prior = BoneLengthPrior::default();
+        prior.add(&skeleton(1.0), Some(&across), 1.0);
+        prior.add(&skeleton(2.0), Some(&along), 1.0);
+        let lengths = bone_lengths(&skeleton(1.0));
+        let mean = prior.mean().unwrap();
+        for (bone, (&m, &l)) in mean.iter().zip(&lengths).enumerate() {
+            // (3·l + 1·2l) / 4 = 1.25 l
+            assert!((m - 1.25 * l).abs() < 1e-9, "bone {bone}: {m} vs {l}");
         }
     }
 
