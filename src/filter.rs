@@ -123,8 +123,8 @@ impl FrameFusion {
 /// ([`crate::skeleton::nearest_with_bone_lengths`]) restores constant bones across the whole stream. The mean
 /// only uses windows already run, so it is causal and works when streaming. The caller weights each window (see
 /// [`crate::smooth::hpstm`]: windows padded beyond the stream count less) and may pass the window's covariances,
-/// which weight each bone by how well that window knows its length ([`BoneLengthPrior::add`]): a performer whose
-/// first seconds hold their arms end-on to the camera would otherwise keep the lengths of those seconds for long.
+/// which weight each bone by how well that window knows its length ([`BoneLengthPrior::add`]): otherwise the first
+/// seconds of a stream, where the mean rests on few windows, keep whatever lengths those windows saw for long.
 #[derive(Clone, Debug, Default)]
 pub struct BoneLengthPrior {
     sums: [f64; BONE_COUNT],
@@ -161,6 +161,9 @@ impl BoneLengthPrior {
                         || (sigma[parent] + sigma[child]).trace(),
                         |u| (u.transpose() * (sigma[parent] + sigma[child]) * u)[(0, 0)],
                     );
+                    if !variance.is_finite() {
+                        continue;
+                    }
                     1.0 / variance.max(MIN_VARIANCE_M2)
                 }
                 None => 1.0,
@@ -280,6 +283,12 @@ mod tests {
         let mut prior = BoneLengthPrior::default();
         prior.add(&skeleton(1.0), Some(&across), 1.0);
         prior.add(&skeleton(2.0), Some(&along), 1.0);
+        // A covariance that is not a number says nothing about any length.
+        prior.add(
+            &skeleton(50.0),
+            Some(&[Matrix3::from_element(f64::NAN); JOINT_COUNT]),
+            1.0,
+        );
         let lengths = bone_lengths(&skeleton(1.0));
         let mean = prior.mean().unwrap();
         for (bone, (&m, &l)) in mean.iter().zip(&lengths).enumerate() {
