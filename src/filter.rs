@@ -156,11 +156,10 @@ impl BoneLengthPrior {
         for (bone, (parent, child)) in bones().enumerate() {
             let precision = match covariances {
                 Some(sigma) => {
-                    let along = (pose[child] - pose[parent]).try_normalize(f64::EPSILON);
-                    let variance = along.map_or_else(
-                        || (sigma[parent] + sigma[child]).trace(),
-                        |u| (u.transpose() * (sigma[parent] + sigma[child]) * u)[(0, 0)],
-                    );
+                    let ends = sigma[parent] + sigma[child];
+                    let variance = (pose[child] - pose[parent])
+                        .try_normalize(f64::EPSILON)
+                        .map_or_else(|| ends.trace(), |u| u.dot(&(ends * u)));
                     if !variance.is_finite() {
                         continue;
                     }

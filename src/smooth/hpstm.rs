@@ -510,9 +510,10 @@ impl Hpstm {
         }
         for window in 0..count {
             let end = self.queued_ends[window];
-            if inferred && let Some(centre) = self.joints_out.get(window * WINDOW + WINDOW / 2) {
+            let centre_row = window * WINDOW + WINDOW / 2;
+            if inferred && let Some(centre) = self.joints_out.get(centre_row) {
                 let centre_covariance = if self.config.bone_prior_precision == Some(true) {
-                    self.covariances_out.get(window * WINDOW + WINDOW / 2)
+                    self.covariances_out.get(centre_row)
                 } else {
                     None
                 };
