@@ -319,7 +319,7 @@ pub struct WindowPrediction {
 pub struct Hpstm {
     config: HpstmConfig,
     session: Session,
-    /// The most recent real input frames (at most [`WINDOW`]), oldest first.
+    /// The most recent real input frames (at most [`WINDOW`] + the batch), oldest first.
     history: VecDeque<Pose>,
     /// Real frames pushed since the last reset.
     frames_pushed: u64,
@@ -554,8 +554,8 @@ impl Hpstm {
         self.queued_ends.clear();
     }
 
-    /// Adds the residual term of [`RESIDUAL_FRAMES`] to the covariance of the frame being emitted (`next_emit`), whose raw input is still in the history (it holds the last [`WINDOW`] frames and no
-    /// frame waits longer than the look-ahead, at most 30).
+    /// Adds the residual term of [`RESIDUAL_FRAMES`] to the covariance of the frame being emitted (`next_emit`),
+    /// whose raw input is still in the history (it holds more frames than any frame waits for its emission).
     fn add_residual_term(
         &mut self,
         pose: &Pose,
@@ -711,7 +711,9 @@ impl Hpstm {
     }
 
     fn push_filtered(&mut self, pose: &Pose, out: &mut Vec<SmoothedFrame>) {
-        if self.history.len() == WINDOW {
+        // A frame is emitted when the batch holding the window `lookahead` after it runs, so with batched windows
+        // it can lag the newest input by a window and a batch; its raw input must still be here then.
+        if self.history.len() >= WINDOW + self.config.batch_windows {
             self.history.pop_front();
         }
         self.history.push_back(*pose);

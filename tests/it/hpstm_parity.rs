@@ -319,3 +319,63 @@ fn registry_names_and_errors() {
     let message = missing.err().map(|e| e.to_string()).unwrap_or_default();
     assert!(message.contains("/nonexistent/hpstm.onnx"), "{message}");
 }
+
+#[test]
+fn the_residual_term_of_the_covariance_is_the_same_at_any_batch_size() {
+    use esfp::skeleton::joint::{RIGHT_ELBOW, RIGHT_HAND, RIGHT_WRIST};
+    // 160 continuous frames: the fixture played forward and back, twice.
+    let fixture = poses(&fixture()["noisy_m"]);
+    let there_and_back: Vec<Pose> = fixture
+        .iter()
+        .chain(fixture.iter().rev())
+        .copied()
+        .collect();
+    let mut stream: Vec<Pose> = there_and_back
+        .iter()
+        .chain(&there_and_back)
+        .copied()
+        .collect();
+    // A right arm the estimator guesses for a second: it jumps by 30 cm from frame to frame, so the raw input strays
+    // far beyond ordinary noise from the smoothed pose and the card's residual term must raise the covariance.
+    for (k, pose) in stream.iter_mut().enumerate().skip(70).take(30) {
+        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+        for joint in [RIGHT_ELBOW, RIGHT_WRIST, RIGHT_HAND] {
+            pose[joint].x += sign * 0.3;
+        }
+    }
+    let run = |batch_windows| {
+        let mut model = Hpstm::new(HpstmConfig {
+            batch_windows,
+            ..HpstmConfig::default()
+        })
+        .expect("the committed default model loads");
+        let weight = model.config().residual_weight.unwrap_or(0.0);
+        assert!(weight > 0.0, "the default card has a residual term");
+        smooth_clip(&mut model, &stream)
+    };
+    let streaming = run(1);
+    let batched = run(32);
+    assert_eq!(streaming.len(), stream.len());
+    assert_eq!(batched.len(), stream.len());
+    let trace = |frame: &esfp::SmoothedFrame, joint: usize| {
+        frame
+            .covariance
+            .as_ref()
+            .map_or(f64::NAN, |c| c[joint].trace())
+    };
+    let glitch = trace(&streaming[90], RIGHT_WRIST);
+    let quiet = trace(&streaming[20], RIGHT_WRIST);
+    assert!(
+        glitch > 10.0 * quiet,
+        "guessed arm {glitch} m² vs quiet {quiet} m²"
+    );
+    for (k, (a, b)) in streaming.iter().zip(&batched).enumerate() {
+        for joint in 0..JOINT_COUNT {
+            let (ta, tb) = (trace(a, joint), trace(b, joint));
+            assert!(
+                (ta - tb).abs() <= 1e-4 * ta.abs() + 1e-9,
+                "frame {k} joint {joint}: streaming {ta} m², batched {tb} m²"
+            );
+        }
+    }
+}
