@@ -62,7 +62,7 @@ fn main() -> ExitCode {
     match outcome {
         Ok(()) => cli::exit::Exit::Success.code(),
         Err(error) => {
-            eprintln!("esfp: error: {error:#}");
+            eprintln!("esfp: error: {}", cli::exit::message(&error));
             cli::exit::code_for(&error).code()
         }
     }

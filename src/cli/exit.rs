@@ -93,6 +93,25 @@ fn sink_exit(error: &SinkError) -> Exit {
     }
 }
 
+/// The message for an error: each cause of its chain once. Many library errors already write their cause into
+/// their own message (`cannot read X: {source}`) and also expose it as their source, so printing the chain as it
+/// is (`{:#}`) would repeat the same words once per level; a cause whose text the message already holds adds
+/// nothing.
+pub fn message(error: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in error.chain() {
+        let part = cause.to_string();
+        if text.contains(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&part);
+    }
+    text
+}
+
 /// The exit code for an error.
 pub fn code_for(error: &anyhow::Error) -> Exit {
     // Markers first: they are the subcommand's own judgement.

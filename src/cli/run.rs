@@ -407,7 +407,8 @@ fn run_error(error: RunError) -> anyhow::Error {
                     format!("cannot open {name}: {source}; nothing was sent to the arm"),
                 ))
             } else {
-                anyhow::Error::new(source).context(format!("cannot open {name}"))
+                // The source's own message names the file or folder.
+                anyhow::Error::new(source)
             }
         }
         RunError::Input(inner) => anyhow::Error::new(inner),

@@ -379,11 +379,16 @@ fn check_visibility(
 }
 
 fn read_json(path: &Path, reader: impl std::io::Read) -> Result<JointsFile, JointsFileError> {
-    let parsed: JsonFile = serde_json::from_reader(reader).map_err(|e| JointsFileError::Json {
-        path: path.to_path_buf(),
-        line: e.line(),
-        column: e.column(),
-        message: e.to_string(),
+    let parsed: JsonFile = serde_json::from_reader(reader).map_err(|e| {
+        // serde's message ends with the location, which the error already states on its own.
+        let full = e.to_string();
+        let location = format!(" at line {} column {}", e.line(), e.column());
+        JointsFileError::Json {
+            path: path.to_path_buf(),
+            line: e.line(),
+            column: e.column(),
+            message: full.strip_suffix(&location).unwrap_or(&full).to_string(),
+        }
     })?;
     if parsed.format != FORMAT_TAG {
         return Err(schema(

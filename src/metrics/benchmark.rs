@@ -54,8 +54,8 @@ pub enum BenchmarkError {
         /// The method as given.
         method: String,
     },
-    /// A joint file of the ground-truth-free benchmark could not be read.
-    #[error("cannot read the joint file {}: {source}", path.display())]
+    /// A joint file of the ground-truth-free benchmark could not be read (the cause names the file).
+    #[error("cannot read the joint file: {source}")]
     JointsFile {
         /// The joint file.
         path: PathBuf,

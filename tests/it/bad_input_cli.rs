@@ -77,6 +77,31 @@ fn a_missing_joint_file_is_named() {
 }
 
 #[test]
+fn a_malformed_joint_file_is_described_once() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("bad.json"), "garbage").unwrap();
+    std::fs::write(dir.path().join("not_a_video.mp4"), "garbage").unwrap();
+    for args in [
+        &["run", "--joints", "bad.json"][..],
+        &["eval", "--joints", "bad.json", "--json", "out.json"],
+        &["run", "--video", "not_a_video.mp4"],
+    ] {
+        let (code, stderr) = esfp(args, dir.path());
+        assert_eq!(code, INPUT);
+        let line = error_line(&stderr);
+        let file = args[2];
+        // The file, where it went wrong and why, each said once.
+        assert_eq!(line.matches(file).count(), 1, "{line}");
+        let parts: Vec<&str> = line.split(": ").collect();
+        for (i, part) in parts.iter().enumerate() {
+            assert!(!parts[i + 1..].contains(part), "`{part}` twice in {line}");
+        }
+        assert!(!line.contains("at line"), "{line}");
+    }
+    assert!(!dir.path().join("out.json").exists());
+}
+
+#[test]
 fn empty_joint_files_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     for (name, wanted) in [
