@@ -53,11 +53,25 @@ def derive_rest_directions(joints: np.ndarray, frames: int, seed: int) -> torch.
     return rest
 
 
-def fit_initial_regression(model: Hpstm, sampler: WindowSampler, windows: int) -> None:
+def parse_mix(text: str) -> dict:
+    """`name:share,name:share` -> {name: share}."""
+    return {name: float(share) for name, share in (item.split(":") for item in text.split(","))}
+
+
+def draw_from_mix(mix: dict, rng: np.random.Generator, batch: int) -> list[str]:
+    """One profile name per window, drawn with the mix's shares."""
+    names = list(mix)
+    shares = np.array([mix[n] for n in names])
+    return [names[i] for i in rng.choice(len(names), size=batch, p=shares / shares.sum())]
+
+
+def fit_initial_regression(model: Hpstm, sampler: WindowSampler, windows: int, mix: dict) -> None:
+    """The closed-form linear prior (`Hpstm.set_initial_regression`) on `windows` full windows of `sampler`, noised
+    with the profiles of `mix`: the prior is the minimum-error linear map for that noise, so it must see the noise the
+    model will meet (an estimator profile's temporally correlated error needs another filter than `complex`'s)."""
     noisy, clean = [], []
     for _ in range(max(windows // 1024, 1)):
-        profiles = ["complex" if r < 0.75 else "train" for r in sampler.rng.random(1024)]
-        n, c, valid = sampler.draw(1024, profiles)
+        n, c, valid = sampler.draw(1024, draw_from_mix(mix, sampler.rng, 1024))
         keep = valid.all(dim=1)  # padded windows would teach the regression to copy repeated frames
         noisy.append(n[keep])
         clean.append(c[keep])
@@ -144,6 +158,9 @@ def main():
     parser.add_argument("--batch", type=int, default=64)
     parser.add_argument("--rank", type=int, default=192, help="rank of the initial linear regression")
     parser.add_argument("--regression-windows", type=int, default=16384)
+    parser.add_argument("--regression-mix", default="complex:0.75,train:0.25",
+                        help="noise profiles the linear prior is fitted on, with their shares (the committed trunk's "
+                             "was fitted on these two; see refit_prior.py for what the estimator profile adds)")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1,
@@ -177,10 +194,11 @@ def main():
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
-    mix = {name: float(share) for name, share in (item.split(":") for item in args.mix.split(","))}
+    mix = parse_mix(args.mix)
+    regression_mix = parse_mix(args.regression_mix)
 
     def refresh_estimator_profiles():
-        if "blazepose" in mix and "blazepose" not in ESTIMATOR_MODELS:
+        if "blazepose" in {**mix, **regression_mix} and "blazepose" not in ESTIMATOR_MODELS:
             model = load_estimator_profile(args.blazepose_profile)
             if model is not None:
                 ESTIMATOR_MODELS["blazepose"] = model
@@ -233,7 +251,9 @@ def main():
         model = Hpstm(args.dim, args.heads, args.layers, args.layers, args.ff, rest_directions=rest,
                       initial_rank=args.rank, adaptive_rest=not args.fixed_rest,
                       evidence_head=not args.no_evidence_head)
-        fit_initial_regression(model, sampler, args.regression_windows)
+        if "blazepose" in regression_mix and "blazepose" not in ESTIMATOR_MODELS:
+            raise SystemExit(f"--regression-mix names blazepose, but {args.blazepose_profile} holds no profile")
+        fit_initial_regression(model, sampler, args.regression_windows, regression_mix)
         calibrate_lengths(model, sampler, 2048)
         config = {"dim": args.dim, "heads": args.heads, "encoder_layers": args.layers,
                   "decoder_layers": args.layers, "ff": args.ff, "window": WINDOW, "initial_rank": args.rank,
