@@ -24,9 +24,8 @@ import torch
 from bodies import Bodies
 from data import WindowSampler, fixed_windows, load_split
 from export import check_against_onnxruntime, export_onnx
-from noise import ESTIMATOR_MODELS, load_estimator_profile
 from reexport import weights_from_onnx
-from train import fit_initial_regression, log, parse_mix
+from train import fit_initial_regression, log, parse_mix, require_estimator_profile
 
 
 def main():
@@ -49,11 +48,7 @@ def main():
     card = json.loads(args.model.with_suffix(".json").read_text())
     model = weights_from_onnx(args.model, dict(card["architecture"])).eval()
     mix = parse_mix(args.mix)
-    if "blazepose" in mix:
-        estimator = load_estimator_profile(args.blazepose_profile)
-        if estimator is None:
-            raise SystemExit(f"{args.blazepose_profile}: no blazepose noise profile")
-        ESTIMATOR_MODELS["blazepose"] = estimator
+    require_estimator_profile(mix, args.blazepose_profile)
     input_median = card.get("input_filter", {}).get("median_frames") == 3
     train = load_split(args.data, "train")
     bodies = Bodies(train.meta, blazepose_probability=args.blazepose_layout)

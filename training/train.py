@@ -65,6 +65,15 @@ def draw_from_mix(mix: dict, rng: np.random.Generator, batch: int) -> list[str]:
     return [names[i] for i in rng.choice(len(names), size=batch, p=shares / shares.sum())]
 
 
+def require_estimator_profile(mix: dict, path: Path) -> None:
+    """Loads the `blazepose` profile from `path` when `mix` names it; stops with a message when the file has none."""
+    if "blazepose" in mix and "blazepose" not in ESTIMATOR_MODELS:
+        estimator = load_estimator_profile(path)
+        if estimator is None:
+            raise SystemExit(f"{path}: no blazepose noise profile")
+        ESTIMATOR_MODELS["blazepose"] = estimator
+
+
 def fit_initial_regression(model: Hpstm, sampler: WindowSampler, windows: int, mix: dict) -> None:
     """The closed-form linear prior (`Hpstm.set_initial_regression`) on `windows` full windows of `sampler`, noised
     with the profiles of `mix`: the prior is the minimum-error linear map for that noise, so it must see the noise the
@@ -205,9 +214,8 @@ def main():
                 log(f"noise: blazepose profile {args.blazepose_profile} joins the mix")
 
     def draw_profiles(batch: int) -> list[str]:
-        names = [n for n in mix if n != "blazepose" or n in ESTIMATOR_MODELS]
-        shares = np.array([mix[n] for n in names])
-        return [names[i] for i in sampler.rng.choice(len(names), size=batch, p=shares / shares.sum())]
+        available = {n: share for n, share in mix.items() if n != "blazepose" or n in ESTIMATOR_MODELS}
+        return draw_from_mix(available, sampler.rng, batch)
 
     refresh_estimator_profiles()
     torch.manual_seed(args.seed)
@@ -251,8 +259,7 @@ def main():
         model = Hpstm(args.dim, args.heads, args.layers, args.layers, args.ff, rest_directions=rest,
                       initial_rank=args.rank, adaptive_rest=not args.fixed_rest,
                       evidence_head=not args.no_evidence_head)
-        if "blazepose" in regression_mix and "blazepose" not in ESTIMATOR_MODELS:
-            raise SystemExit(f"--regression-mix names blazepose, but {args.blazepose_profile} holds no profile")
+        require_estimator_profile(regression_mix, args.blazepose_profile)
         fit_initial_regression(model, sampler, args.regression_windows, regression_mix)
         calibrate_lengths(model, sampler, 2048)
         config = {"dim": args.dim, "heads": args.heads, "encoder_layers": args.layers,

@@ -15,16 +15,14 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from bodies import Bodies
 from data import WindowSampler, fixed_windows, load_split
 from export import check_against_onnxruntime, export_onnx
 from model import Hpstm
-from noise import ESTIMATOR_MODELS, load_estimator_profile
 from reexport import weights_from_onnx
-from train import coverage, gaussian_nll, log
+from train import coverage, draw_from_mix, gaussian_nll, log, parse_mix, require_estimator_profile
 
 PROFILES = ("train", "complex", "blazepose")
 # The parameters this script trains; everything else is the frozen trunk.
@@ -69,19 +67,13 @@ def main():
         parameter.requires_grad_(name.startswith(HEADS))
     trained = [p for p in model.parameters() if p.requires_grad]
 
-    mix = {name: float(share) for name, share in (item.split(":") for item in args.mix.split(","))}
-    if "blazepose" in mix:
-        estimator = load_estimator_profile(args.blazepose_profile)
-        if estimator is None:
-            raise SystemExit(f"{args.blazepose_profile}: no blazepose noise profile")
-        ESTIMATOR_MODELS["blazepose"] = estimator
+    mix = parse_mix(args.mix)
+    require_estimator_profile(mix, args.blazepose_profile)
     train = load_split(args.data, "train")
     validation = load_split(args.data, "validation")
     bodies = Bodies(train.meta, blazepose_probability=args.blazepose_layout)
     sampler = WindowSampler(train, args.seed, bodies=bodies, occlusion_probability=args.occlusion,
                             input_median=args.input_median)
-    names = list(mix)
-    shares = np.array([mix[n] for n in names])
     checks = {p: fixed_windows(validation, stride=13, limit=400, profile=p, seed=777, bodies=bodies,
                                input_median=args.input_median)
               for p in PROFILES}
@@ -93,7 +85,7 @@ def main():
     step, last_eval = 0, time.time()
     model.train()
     while time.time() - started < budget:
-        profiles = [names[i] for i in sampler.rng.choice(len(names), size=args.batch, p=shares / shares.sum())]
+        profiles = draw_from_mix(mix, sampler.rng, args.batch)
         noisy, clean, valid = sampler.draw(args.batch, profiles)
         joints, _, cholesky, _ = model(noisy)
         _, rotation = model.canonical_frame(noisy)
