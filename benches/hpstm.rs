@@ -1,12 +1,14 @@
 //! Per-frame cost of the learned smoother: streaming (one inference of a 31-frame window per pushed frame, batch 1,
-//! one ONNX Runtime thread) and offline (64 windows per inference). Goal: ≤ 2 ms per frame streaming on one core.
+//! one ONNX Runtime thread) and offline (64 windows per inference), and the steps after the fusion on their own.
+//! Goal: ≤ 2 ms per frame streaming on one core.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use esfp::filter::Fusion;
+use esfp::filter::{Fusion, LayoutCorrection, ModelFallback};
 use esfp::skeleton::{JOINT_COUNT, Pose};
 use esfp::smooth::Smoother;
-use esfp::smooth::hpstm::{FULL_LOOKAHEAD, Hpstm, HpstmConfig};
-use nalgebra::Vector3;
+use esfp::smooth::hpstm::{FULL_LOOKAHEAD, Hpstm, HpstmConfig, Step};
+use esfp::smooth::savgol::{SavGolConfig, SavitzkyGolay};
+use nalgebra::{Matrix3, Vector3};
 
 /// A standing figure swaying slowly: realistic enough that the canonicalisation and IK see a body.
 fn frames(count: usize) -> Vec<Pose> {
@@ -62,6 +64,36 @@ fn bench(c: &mut Criterion) {
         b.iter(|| esfp::smooth::smooth_clip(&mut model, &input).len())
     });
     offline.finish();
+
+    // The steps after the fusion on their own (the card's settings), per frame: a Savitzky–Golay push for the
+    // fallback's reference, the layout correction and the fallback's blend.
+    let mut steps = c.benchmark_group("hpstm_steps");
+    steps.throughput(Throughput::Elements(1));
+    let card_model = smoother(FULL_LOOKAHEAD, 1);
+    let (Step::On(layout), Step::On(fallback)) = (
+        card_model.config().layout_correction,
+        card_model.config().fallback,
+    ) else {
+        panic!("the default model's card switches both steps on");
+    };
+    let mut layout = LayoutCorrection::new(layout);
+    let mut fallback = ModelFallback::new(fallback);
+    let mut reference = SavitzkyGolay::new(SavGolConfig::default());
+    let covariance = [Matrix3::identity() * 1e-3; JOINT_COUNT];
+    let mut classical = Vec::with_capacity(4);
+    let mut t = 0usize;
+    steps.bench_function("layout_and_fallback", |b| {
+        b.iter(|| {
+            let pose = &input[t % input.len()];
+            let smoothed = &input[(t + 1) % input.len()];
+            classical.clear();
+            reference.push(pose, &mut classical);
+            let corrected = layout.correct(smoothed, pose);
+            t += 1;
+            fallback.blend(&corrected, &covariance, pose)
+        })
+    });
+    steps.finish();
 }
 
 // criterion_group! defines an undocumented public function: inside a private module it is not exported.

@@ -184,6 +184,193 @@ impl BoneLengthPrior {
     }
 }
 
+/// Settings of [`LayoutCorrection`]: the model card's `layout_correction` section.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LayoutCorrectionConfig {
+    /// Memory of the running mean (an exponential one of this many frames), so that a new performer takes over.
+    pub horizon_frames: f64,
+    /// Frames of evidence at which half the measured offset is applied (shrinks the first seconds' estimate).
+    pub shrink_frames: f64,
+    /// Residuals longer than this are cut to it before they count (a left/right swap or an outlier is not layout), m.
+    pub residual_clip_m: f64,
+    /// Frames per independent residual sample: the estimator's noise is correlated over a few frames, so the
+    /// standard error of the mean is √(variance · this / frames). An offset within about one standard error of
+    /// zero is shrunk away (positive-part James–Stein), so a body the model already fits is left alone.
+    pub correlation_frames: f64,
+}
+
+/// The performer's own body layout, put back on the smoothed pose: a per-joint offset, learned from the stream.
+///
+/// A learned smoother maps every window onto the bodies it was trained on. For a body outside them (another
+/// spine curve, other hip and collar placement) it puts some joints a steady few centimetres off, and because each
+/// window sees only one second, no window can tell. The whole stream can: the raw input scatters around the true
+/// joint, so the running mean of input − smoothed, taken in the body's heading frame (x forward, y left, z up;
+/// heading from the hips and shoulders), is the smoother's own offset for this body, and adding it back removes
+/// it. Causal: frame t is corrected with the residuals of frames before it. Input noise that is not zero-mean
+/// (an estimator's own joint layout) is followed too, which is what the input says the joint is.
+#[derive(Clone, Debug)]
+pub struct LayoutCorrection {
+    config: LayoutCorrectionConfig,
+    /// Decayed sums of the clipped residual (heading frame) and of its squared length, per joint, and their weight.
+    residual_sums: [Vector3<f64>; JOINT_COUNT],
+    square_sums: [f64; JOINT_COUNT],
+    weight: f64,
+}
+
+impl LayoutCorrection {
+    /// A correction that has seen nothing yet (it changes no pose until it has).
+    pub fn new(config: LayoutCorrectionConfig) -> Self {
+        LayoutCorrection {
+            config,
+            residual_sums: [Vector3::zeros(); JOINT_COUNT],
+            square_sums: [0.0; JOINT_COUNT],
+            weight: 0.0,
+        }
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &LayoutCorrectionConfig {
+        &self.config
+    }
+
+    /// Forgets the stream (a new performer or stretch of poses).
+    pub fn clear(&mut self) {
+        *self = Self::new(self.config);
+    }
+
+    /// The offset applied to each joint now, in the heading frame, m.
+    pub fn offsets_in_heading(&self) -> [Vector3<f64>; JOINT_COUNT] {
+        if self.weight <= 0.0 {
+            return [Vector3::zeros(); JOINT_COUNT];
+        }
+        let evidence = self.weight / (self.weight + self.config.shrink_frames.max(0.0));
+        std::array::from_fn(|j| {
+            let mean = self.residual_sums[j] / self.weight;
+            let mean_squared = mean.norm_squared();
+            let variance = (self.square_sums[j] / self.weight - mean_squared).max(0.0);
+            let standard_error_squared =
+                variance * self.config.correlation_frames.max(0.0) / self.weight;
+            let significance = if mean_squared > 0.0 {
+                (1.0 - standard_error_squared / mean_squared).max(0.0)
+            } else {
+                0.0
+            };
+            mean * (evidence * significance)
+        })
+    }
+
+    /// `smoothed` with the current offsets added; then `input`'s residual against `smoothed` (before the
+    /// correction) joins the estimate for the frames after it.
+    pub fn correct(&mut self, smoothed: &Pose, input: &Pose) -> Pose {
+        let body_from_heading = heading_frame(smoothed);
+        let offsets = self.offsets_in_heading();
+        let corrected = std::array::from_fn(|j| smoothed[j] + body_from_heading * offsets[j]);
+        let decay = 1.0 - 1.0 / self.config.horizon_frames.max(1.0);
+        let clip = self.config.residual_clip_m;
+        let finite = input.iter().all(|v| v.iter().all(|c| c.is_finite()));
+        if finite {
+            self.weight = self.weight * decay + 1.0;
+            for j in 0..JOINT_COUNT {
+                let mut residual = input[j] - smoothed[j];
+                let length = residual.norm();
+                if length > clip && length > 0.0 {
+                    residual *= clip / length;
+                }
+                self.residual_sums[j] =
+                    self.residual_sums[j] * decay + body_from_heading.transpose() * residual;
+                self.square_sums[j] = self.square_sums[j] * decay + residual.norm_squared();
+            }
+        }
+        corrected
+    }
+}
+
+/// The rotation from the body's heading frame (x forward, y left, z up; left from the hips and the shoulders,
+/// levelled) to the pose's frame; the identity where hips and shoulders give no horizontal direction.
+pub fn heading_frame(pose: &Pose) -> Matrix3<f64> {
+    use crate::skeleton::joint::{LEFT_HIP, LEFT_SHOULDER, RIGHT_HIP, RIGHT_SHOULDER};
+    let lateral = pose[LEFT_HIP] - pose[RIGHT_HIP] + pose[LEFT_SHOULDER] - pose[RIGHT_SHOULDER];
+    let Some(left) = Vector3::new(lateral.x, lateral.y, 0.0).try_normalize(1e-9) else {
+        return Matrix3::identity();
+    };
+    let up = Vector3::z();
+    Matrix3::from_columns(&[left.cross(&up), left, up])
+}
+
+/// Settings of [`ModelFallback`]: the model card's `classical_fallback` section.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FallbackConfig {
+    /// σ of the classical smoother's own error per axis, added to the model's covariance, m.
+    pub reference_sigma_m: f64,
+    /// Mahalanobis distance below which the model's pose stands as it is.
+    pub onset: f64,
+    /// Distance from which the classical pose is taken whole (linear in between).
+    pub full: f64,
+    /// Weight of the previous frame's distance in the smoothed distance (0: none), so that the blend follows
+    /// sustained disagreement and does not flicker with single frames.
+    pub smoothing: f64,
+}
+
+/// Where the model and a classical smoother disagree by more than the model's own covariance explains, the
+/// classical pose is taken.
+///
+/// A learned smoother is only as fast as the motion it was trained on: a high knee lift on a treadmill is pulled
+/// towards a gentler one while the covariance stays small. A short Savitzky–Golay fit follows any motion, noise
+/// included. With d = classical − model and m = √(dᵀ(Σ + σ²I)⁻¹d) per joint (σ the classical smoother's own
+/// error, Σ the model's calibrated covariance), smoothed over frames, the output is model + w·d with
+/// w = clamp((m − onset)/(full − onset), 0, 1): ordinary noise leaves m small and the model's pose as it is.
+#[derive(Clone, Debug)]
+pub struct ModelFallback {
+    config: FallbackConfig,
+    distances: [f64; JOINT_COUNT],
+}
+
+impl ModelFallback {
+    /// A fallback that has seen nothing yet.
+    pub fn new(config: FallbackConfig) -> Self {
+        ModelFallback {
+            config,
+            distances: [0.0; JOINT_COUNT],
+        }
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &FallbackConfig {
+        &self.config
+    }
+
+    /// Forgets the stream.
+    pub fn clear(&mut self) {
+        self.distances = [0.0; JOINT_COUNT];
+    }
+
+    /// `model` moved towards `classical` per joint by how far the two disagree in units of `covariance`.
+    pub fn blend(
+        &mut self,
+        model: &Pose,
+        covariance: &[Matrix3<f64>; JOINT_COUNT],
+        classical: &Pose,
+    ) -> Pose {
+        let c = self.config;
+        let reference_variance = c.reference_sigma_m * c.reference_sigma_m;
+        let span = (c.full - c.onset).max(f64::EPSILON);
+        let smoothing = c.smoothing.clamp(0.0, 1.0);
+        std::array::from_fn(|j| {
+            let difference = classical[j] - model[j];
+            let inverse = symmetric_inverse(&regularised(
+                &(covariance[j] + Matrix3::identity() * reference_variance),
+            ));
+            let distance = difference.dot(&(inverse * difference)).max(0.0).sqrt();
+            if !distance.is_finite() {
+                return model[j];
+            }
+            self.distances[j] = smoothing * self.distances[j] + (1.0 - smoothing) * distance;
+            let weight = ((self.distances[j] - c.onset) / span).clamp(0.0, 1.0);
+            model[j] + difference * weight
+        })
+    }
+}
+
 fn regularised(covariance: &Matrix3<f64>) -> Matrix3<f64> {
     let symmetric = (covariance + covariance.transpose()) * 0.5;
     symmetric + Matrix3::identity() * MIN_VARIANCE_M2
@@ -247,6 +434,118 @@ mod tests {
 
     fn constant_pose(v: Vector3<f64>) -> Pose {
         [v; JOINT_COUNT]
+    }
+
+    /// A standing body facing `heading` (radians about z): hips and shoulders across, the rest on a vertical line.
+    fn standing(heading: f64) -> Pose {
+        use crate::skeleton::joint::{LEFT_HIP, LEFT_SHOULDER, RIGHT_HIP, RIGHT_SHOULDER};
+        let left = Vector3::new(-heading.sin(), heading.cos(), 0.0);
+        std::array::from_fn(|j| {
+            let height = Vector3::new(0.0, 0.0, 0.05 * j as f64);
+            match j {
+                LEFT_HIP | LEFT_SHOULDER => height + left * 0.1,
+                RIGHT_HIP | RIGHT_SHOULDER => height - left * 0.1,
+                _ => height,
+            }
+        })
+    }
+
+    fn layout_settings() -> LayoutCorrectionConfig {
+        LayoutCorrectionConfig {
+            horizon_frames: 300.0,
+            shrink_frames: 30.0,
+            residual_clip_m: 0.1,
+            correlation_frames: 5.0,
+        }
+    }
+
+    #[test]
+    fn the_layout_correction_finds_a_steady_offset_in_the_heading_frame_while_the_body_turns() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut correction = LayoutCorrection::new(layout_settings());
+        // The smoother puts joint 3 four centimetres behind and one below where it is, whichever way the body faces.
+        let offset_in_heading = Vector3::new(-0.04, 0.0, -0.01);
+        let mut last_error = f64::NAN;
+        for frame in 0..900 {
+            let heading = frame as f64 * 0.01;
+            let truth = standing(heading);
+            let mut smoothed = truth;
+            smoothed[3] -= heading_frame(&truth) * offset_in_heading;
+            let input: Pose = std::array::from_fn(|j| {
+                truth[j] + Vector3::from_fn(|_, _| rng.random_range(-0.03..0.03))
+            });
+            let corrected = correction.correct(&smoothed, &input);
+            last_error = (corrected[3] - truth[3]).norm();
+            if frame == 0 {
+                assert_eq!(
+                    corrected, smoothed,
+                    "nothing is known before the first residual"
+                );
+            }
+        }
+        assert!(last_error < 0.006, "joint 3 still {last_error} m off");
+    }
+
+    #[test]
+    fn the_layout_correction_leaves_a_body_the_smoother_already_fits_nearly_alone() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let mut correction = LayoutCorrection::new(layout_settings());
+        let truth = standing(0.3);
+        let mut largest: f64 = 0.0;
+        for _ in 0..600 {
+            let input: Pose = std::array::from_fn(|j| {
+                truth[j] + Vector3::from_fn(|_, _| rng.random_range(-0.03..0.03))
+            });
+            let corrected = correction.correct(&truth, &input);
+            for (c, t) in corrected.iter().zip(&truth) {
+                largest = largest.max((c - t).norm());
+            }
+        }
+        // Uniform noise of ±3 cm per axis: the mean of a few hundred draws strays by millimetres, and the
+        // significance test takes most of that away.
+        assert!(largest < 0.004, "moved a fitting pose by {largest} m");
+    }
+
+    fn fallback_settings() -> FallbackConfig {
+        FallbackConfig {
+            reference_sigma_m: 0.03,
+            onset: 1.0,
+            full: 2.5,
+            smoothing: 0.7,
+        }
+    }
+
+    #[test]
+    fn the_fallback_keeps_the_model_within_its_covariance_and_follows_sustained_disagreement() {
+        let mut fallback = ModelFallback::new(fallback_settings());
+        let model = standing(0.0);
+        let covariance = [Matrix3::identity() * 1e-4; JOINT_COUNT];
+        // 2 cm apart: m = 0.02 / √(1e-4 + 9e-4) ≈ 0.63, under the onset.
+        let near: Pose = std::array::from_fn(|j| model[j] + Vector3::new(0.02, 0.0, 0.0));
+        for _ in 0..20 {
+            assert_eq!(fallback.blend(&model, &covariance, &near), model);
+        }
+        // 15 cm apart (m ≈ 4.7): a single frame of it moves the model part of the way, a sustained one all of it.
+        let far: Pose = std::array::from_fn(|j| model[j] + Vector3::new(0.15, 0.0, 0.0));
+        let first = fallback.blend(&model, &covariance, &far);
+        assert!(
+            first[0].x > 0.0 && first[0].x < 0.15 * 0.7,
+            "one frame of disagreement took {}",
+            first[0].x
+        );
+        let mut blended = first;
+        for _ in 0..20 {
+            blended = fallback.blend(&model, &covariance, &far);
+        }
+        assert!((blended[0] - far[0]).norm() < 1e-9);
+        // A model that says it is unsure about a joint keeps it: the same 15 cm within a 20 cm σ.
+        let mut fallback = ModelFallback::new(fallback_settings());
+        let unsure = [Matrix3::identity() * 4e-2; JOINT_COUNT];
+        for _ in 0..20 {
+            assert_eq!(fallback.blend(&model, &unsure, &far), model);
+        }
     }
 
     #[test]

@@ -24,9 +24,13 @@ use nalgebra::{Matrix3, Vector3};
 use ort::session::Session;
 use ort::value::TensorRef;
 
-use crate::filter::{BoneLengthPrior, FrameFusion, Fusion};
+use crate::filter::{
+    BoneLengthPrior, FallbackConfig, FrameFusion, Fusion, LayoutCorrection, LayoutCorrectionConfig,
+    ModelFallback,
+};
 use crate::native::NativeError;
 use crate::skeleton::{JOINT_COUNT, Pose, nearest_with_bone_lengths};
+use crate::smooth::savgol::{SavGolConfig, SavitzkyGolay};
 use crate::smooth::{SmoothedFrame, Smoother};
 
 /// Frames per model window.
@@ -134,6 +138,35 @@ pub struct HpstmConfig {
     /// frame more look-ahead; a stream's first and last frame pass as they are): what a model trained on such input
     /// expects, which its card says as `input_filter.median_frames` = 3. `None`: read it from the card.
     pub input_median: Option<bool>,
+    /// Put the stream's own body layout back on every fused pose ([`LayoutCorrection`]), before the skeleton is
+    /// imposed: the card's `layout_correction` where [`Step::FromCard`].
+    pub layout_correction: Step<LayoutCorrectionConfig>,
+    /// Take the Savitzky–Golay pose where the model disagrees with it beyond its covariance ([`ModelFallback`]):
+    /// the card's `classical_fallback` where [`Step::FromCard`]. Needs a look-ahead of at least the
+    /// Savitzky–Golay half window ([`SavGolConfig::default`]); with less it is off.
+    pub fallback: Step<FallbackConfig>,
+}
+
+/// A step after the fusion that a model card switches on with its settings.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Step<T> {
+    /// As the card beside the model says (off without a card or section).
+    #[default]
+    FromCard,
+    /// Off whatever the card says.
+    Off,
+    /// On with these settings.
+    On(T),
+}
+
+impl<T> Step<T> {
+    fn resolve(self, card: impl FnOnce() -> Option<T>) -> Option<T> {
+        match self {
+            Step::FromCard => card(),
+            Step::Off => None,
+            Step::On(settings) => Some(settings),
+        }
+    }
 }
 
 /// Frames over which the reported covariance also sees how far the raw input strays from the smoothed pose. With
@@ -161,6 +194,8 @@ impl Default for HpstmConfig {
             bone_prior_exponent: None,
             bone_prior_precision: None,
             input_median: None,
+            layout_correction: Step::FromCard,
+            fallback: Step::FromCard,
         }
     }
 }
@@ -242,6 +277,26 @@ impl ModelCard {
 
     fn input_median(&self) -> bool {
         self.number("input_filter", "median_frames") == Some(3.0)
+    }
+
+    fn layout_correction(&self) -> Option<LayoutCorrectionConfig> {
+        let key = |name| self.number("layout_correction", name);
+        Some(LayoutCorrectionConfig {
+            horizon_frames: key("horizon_frames")?,
+            shrink_frames: key("shrink_frames")?,
+            residual_clip_m: key("residual_clip_m")?,
+            correlation_frames: key("correlation_frames")?,
+        })
+    }
+
+    fn fallback(&self) -> Option<FallbackConfig> {
+        let key = |name| self.number("classical_fallback", name);
+        Some(FallbackConfig {
+            reference_sigma_m: key("reference_sigma_m")?,
+            onset: key("onset")?,
+            full: key("full")?,
+            smoothing: key("smoothing")?,
+        })
     }
 }
 
@@ -340,6 +395,11 @@ pub struct Hpstm {
     residuals: VecDeque<[Matrix3<f64>; JOINT_COUNT]>,
     /// The newest raw poses (at most two) the input median has not passed on yet.
     raw_tail: VecDeque<Pose>,
+    layout: Option<LayoutCorrection>,
+    fallback: Option<ModelFallback>,
+    /// The classical smoother the fallback compares with, fed the model's input, and its frames not yet emitted.
+    reference: SavitzkyGolay,
+    reference_frames: VecDeque<SmoothedFrame>,
 }
 
 impl Hpstm {
@@ -371,6 +431,14 @@ impl Hpstm {
             .bone_prior_precision
             .unwrap_or_else(|| card.bone_prior_precision());
         let input_median = config.input_median.unwrap_or_else(|| card.input_median());
+        let layout_correction = config
+            .layout_correction
+            .resolve(|| card.layout_correction());
+        let reference = SavitzkyGolay::new(SavGolConfig::default());
+        let fallback = config
+            .fallback
+            .resolve(|| card.fallback())
+            .filter(|_| config.lookahead_frames >= reference.lookahead_frames());
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
@@ -380,6 +448,8 @@ impl Hpstm {
                 bone_prior_exponent: Some(bone_prior_exponent),
                 bone_prior_precision: Some(bone_prior_precision),
                 input_median: Some(input_median),
+                layout_correction: layout_correction.map_or(Step::Off, Step::On),
+                fallback: fallback.map_or(Step::Off, Step::On),
                 ..config
             },
             session,
@@ -396,6 +466,10 @@ impl Hpstm {
             bone_prior: BoneLengthPrior::default(),
             residuals: VecDeque::with_capacity(RESIDUAL_FRAMES + 1),
             raw_tail: VecDeque::with_capacity(3),
+            layout: layout_correction.map(LayoutCorrection::new),
+            fallback: fallback.map(ModelFallback::new),
+            reference,
+            reference_frames: VecDeque::with_capacity(WINDOW + batch),
         })
     }
 
@@ -562,15 +636,7 @@ impl Hpstm {
         covariance: &mut [Matrix3<f64>; JOINT_COUNT],
         weight: f64,
     ) {
-        let Some(last) = self.last_real_frame() else {
-            return;
-        };
-        let history_start = last + 1 - self.history.len() as u64;
-        let Some(raw) = self
-            .next_emit
-            .checked_sub(history_start)
-            .and_then(|slot| self.history.get(slot as usize))
-        else {
+        let Some(raw) = self.input_of_emitted() else {
             return;
         };
         let outer: [Matrix3<f64>; JOINT_COUNT] = std::array::from_fn(|j| {
@@ -596,6 +662,43 @@ impl Hpstm {
         }
     }
 
+    /// The model input of the frame being emitted (`next_emit`), still in the history (it holds more frames than
+    /// any frame waits for its emission).
+    fn input_of_emitted(&self) -> Option<Pose> {
+        let last = self.last_real_frame()?;
+        let history_start = last + 1 - self.history.len() as u64;
+        self.next_emit
+            .checked_sub(history_start)
+            .and_then(|slot| self.history.get(slot as usize))
+            .copied()
+    }
+
+    /// The steps between the fusion and the skeleton: the stream's layout, then the classical fallback.
+    fn correct_fused(&mut self, fused: Pose, covariance: &[Matrix3<f64>; JOINT_COUNT]) -> Pose {
+        let mut pose = fused;
+        let input = self.input_of_emitted();
+        if let (Some(layout), Some(input)) = (self.layout.as_mut(), input) {
+            pose = layout.correct(&pose, &input);
+        }
+        if let Some(fallback) = self.fallback.as_mut() {
+            while self
+                .reference_frames
+                .front()
+                .is_some_and(|frame| frame.index < self.next_emit)
+            {
+                self.reference_frames.pop_front();
+            }
+            if let Some(classical) = self
+                .reference_frames
+                .front()
+                .filter(|frame| frame.index == self.next_emit)
+            {
+                pose = fallback.blend(&pose, covariance, &classical.pose);
+            }
+        }
+        pose
+    }
+
     /// Emits every pending frame with index ≤ `frame`.
     fn emit_through(&mut self, frame: u64, out: &mut Vec<SmoothedFrame>) {
         while self.next_emit <= frame {
@@ -604,6 +707,7 @@ impl Hpstm {
             };
             let smoothed = match fusion.fused() {
                 Some((fused, mut covariance)) => {
+                    let fused = self.correct_fused(fused, &covariance);
                     let pose = match (self.config.constant_bones, self.bone_prior.mean()) {
                         (true, Some(lengths)) => {
                             let constrained = nearest_with_bone_lengths(&fused, &lengths);
@@ -717,6 +821,11 @@ impl Hpstm {
             self.history.pop_front();
         }
         self.history.push_back(*pose);
+        if self.fallback.is_some() {
+            let mut classical = Vec::new();
+            self.reference.push(pose, &mut classical);
+            self.reference_frames.extend(classical);
+        }
         let frame = self.frames_pushed;
         self.frames_pushed += 1;
         let fusion = self
@@ -734,6 +843,11 @@ impl Hpstm {
         let Some(last) = self.last_real_frame() else {
             return;
         };
+        if self.fallback.is_some() {
+            let mut classical = Vec::new();
+            self.reference.flush(&mut classical);
+            self.reference_frames.extend(classical);
+        }
         for extra in 1..=self.config.lookahead_frames as u64 {
             self.queue_window(last + extra);
         }
@@ -754,6 +868,14 @@ impl Hpstm {
         self.failure = None;
         self.bone_prior.clear();
         self.residuals.clear();
+        if let Some(layout) = self.layout.as_mut() {
+            layout.clear();
+        }
+        if let Some(fallback) = self.fallback.as_mut() {
+            fallback.clear();
+        }
+        self.reference.reset();
+        self.reference_frames.clear();
     }
 }
 

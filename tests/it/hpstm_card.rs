@@ -107,3 +107,88 @@ fn the_smoother_applies_the_cards_covariance_calibration() {
         }
     }
 }
+
+/// The card's stream steps (`layout_correction`, `classical_fallback`) are what the smoother runs, and they keep
+/// the smoother's contract: the same values whether windows run one by one or batched, and again after a reset.
+#[test]
+fn the_cards_stream_steps_run_and_keep_stream_and_batch_alike() {
+    use esfp::smooth::hpstm::{Hpstm, HpstmConfig, Step};
+    use esfp::smooth::smooth_clip;
+    if std::env::var_os("ESFP_HPSTM_MODEL").is_some() {
+        crate::util::skip("ESFP_HPSTM_MODEL points the smoother at another model than the card's");
+        return;
+    }
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(CARD).expect("the card exists")).unwrap();
+    let number = |section: &str, key: &str| {
+        card[section][key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("the card holds {section}.{key}"))
+    };
+    let build = |batch_windows, lookahead_frames, steps: bool| {
+        let mut config = HpstmConfig {
+            batch_windows,
+            lookahead_frames,
+            ..HpstmConfig::default()
+        };
+        if !steps {
+            config.layout_correction = Step::Off;
+            config.fallback = Step::Off;
+        }
+        Hpstm::new(config).expect("the committed model loads")
+    };
+    let smoother = build(1, esfp::smooth::hpstm::FULL_LOOKAHEAD, true);
+    let Step::On(layout) = smoother.config().layout_correction else {
+        panic!("the card's layout_correction is not on");
+    };
+    assert_eq!(
+        layout.horizon_frames,
+        number("layout_correction", "horizon_frames")
+    );
+    assert_eq!(
+        layout.correlation_frames,
+        number("layout_correction", "correlation_frames")
+    );
+    let Step::On(fallback) = smoother.config().fallback else {
+        panic!("the card's classical_fallback is not on");
+    };
+    assert_eq!(fallback.onset, number("classical_fallback", "onset"));
+    assert_eq!(
+        fallback.reference_sigma_m,
+        number("classical_fallback", "reference_sigma_m")
+    );
+    // Two frames of look-ahead are fewer than the Savitzky–Golay reference needs: no fallback there.
+    assert_eq!(build(1, 2, true).config().fallback, Step::Off);
+
+    let clean = esfp::motion::procedural::demo_clip().frames[..200].to_vec();
+    let profile: esfp::noise::Profile = "blazepose".parse().unwrap();
+    let noisy = profile.corrupt(&clean, 5);
+    let poses = |smoother: &mut Hpstm| -> Vec<esfp::skeleton::Pose> {
+        smooth_clip(smoother, &noisy)
+            .into_iter()
+            .map(|f| f.pose)
+            .collect()
+    };
+    let largest = |a: &[esfp::skeleton::Pose], b: &[esfp::skeleton::Pose]| {
+        a.iter()
+            .zip(b)
+            .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| (u - v).norm()))
+            .fold(0.0, f64::max)
+    };
+    let mut streaming = build(1, esfp::smooth::hpstm::FULL_LOOKAHEAD, true);
+    let once = poses(&mut streaming);
+    let again = poses(&mut streaming);
+    let batched = poses(&mut build(32, esfp::smooth::hpstm::FULL_LOOKAHEAD, true));
+    let without = poses(&mut build(1, esfp::smooth::hpstm::FULL_LOOKAHEAD, false));
+    assert_eq!(largest(&once, &again), 0.0, "a reset stream differs");
+    // Batched inference differs from single windows by float32 rounding only (about 1e-7 m with or without
+    // the steps).
+    assert!(
+        largest(&once, &batched) < 1e-6,
+        "batched windows change the values"
+    );
+    assert!(
+        largest(&once, &without) > 1e-3,
+        "the card's steps change nothing"
+    );
+}
