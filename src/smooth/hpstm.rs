@@ -15,7 +15,14 @@
 //!
 //! With `batch_windows` = 1 every pushed frame runs one inference (streaming). Offline callers can set it higher:
 //! windows then queue and run together, which changes when frames come out (later than the look-ahead) but not
-//! their values.
+//! their values (beyond float32 rounding).
+//!
+//! A frame, once all its predictions are in, goes through these steps in this order, each switched on and set by
+//! the model card beside the file: the fusion of the predictions; the stream's own body layout put back
+//! ([`crate::filter::LayoutCorrection`], card `layout_correction`); the Savitzky–Golay pose where the model
+//! disagrees with it beyond its covariance ([`crate::filter::ModelFallback`], card `classical_fallback`); the
+//! stream's one skeleton ([`HpstmConfig::constant_bones`], card `bone_prior`); then the covariance's calibration
+//! and residual term ([`RESIDUAL_FRAMES`], card `covariance_calibration`).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
