@@ -407,6 +407,8 @@ pub struct Hpstm {
     /// The classical smoother the fallback compares with, fed the model's input, and its frames not yet emitted.
     reference: SavitzkyGolay,
     reference_frames: VecDeque<SmoothedFrame>,
+    /// What one push or flush of `reference` emitted (reused between calls).
+    reference_out: Vec<SmoothedFrame>,
 }
 
 impl Hpstm {
@@ -477,6 +479,7 @@ impl Hpstm {
             fallback: fallback.map(ModelFallback::new),
             reference,
             reference_frames: VecDeque::with_capacity(WINDOW + batch),
+            reference_out: Vec::with_capacity(WINDOW),
         })
     }
 
@@ -829,9 +832,8 @@ impl Hpstm {
         }
         self.history.push_back(*pose);
         if self.fallback.is_some() {
-            let mut classical = Vec::new();
-            self.reference.push(pose, &mut classical);
-            self.reference_frames.extend(classical);
+            self.reference.push(pose, &mut self.reference_out);
+            self.reference_frames.extend(self.reference_out.drain(..));
         }
         let frame = self.frames_pushed;
         self.frames_pushed += 1;
@@ -851,9 +853,8 @@ impl Hpstm {
             return;
         };
         if self.fallback.is_some() {
-            let mut classical = Vec::new();
-            self.reference.flush(&mut classical);
-            self.reference_frames.extend(classical);
+            self.reference.flush(&mut self.reference_out);
+            self.reference_frames.extend(self.reference_out.drain(..));
         }
         for extra in 1..=self.config.lookahead_frames as u64 {
             self.queue_window(last + extra);
