@@ -1,4 +1,10 @@
-"""Writes the JSON model card for a finished training run (assets/models/hpstm.json)."""
+"""Writes the JSON model card for a finished training run (assets/models/hpstm.json).
+
+With --settings-from PREVIOUS.json the smoother's stream settings that do not depend on the network (the sections
+in STREAM_SETTINGS: the bone prior, the layout correction, the classical fallback) are carried over from the card
+of the model being replaced, so a retrained file runs through the same steps. The covariance calibration and the
+input filter are not: the first must be fitted again for the new network, the second depends on how it was trained.
+"""
 
 import argparse
 import hashlib
@@ -8,6 +14,8 @@ from pathlib import Path
 import torch
 
 from model import JOINTS, PARENTS, WINDOW
+
+STREAM_SETTINGS = ("bone_prior", "layout_correction", "classical_fallback")
 
 
 def main():
@@ -21,6 +29,8 @@ def main():
     parser.add_argument("--eval-command", action="append", default=[])
     parser.add_argument("--name", default="hpstm", help="the model's file stem under assets/models")
     parser.add_argument("--extra", type=Path, help="JSON object merged into the card (results, calibration)")
+    parser.add_argument("--settings-from", type=Path,
+                        help="the replaced model's card: its " + ", ".join(STREAM_SETTINGS) + " are carried over")
     args = parser.parse_args()
     checkpoint = torch.load(args.run / "final.pt")
     history = checkpoint.get("history", [])
@@ -80,6 +90,14 @@ def main():
         "trained_from_commit": args.commit,
         "training_minutes": round(history[-1]["minutes"], 1) if history else None,
     }
+    if args.settings_from and args.settings_from.is_file():
+        previous = json.loads(args.settings_from.read_text())
+        carried = [key for key in STREAM_SETTINGS if key in previous]
+        for key in carried:
+            card[key] = previous[key]
+        card["carried_settings"] = {"from": str(args.settings_from), "sections": carried,
+                                    "note": "stream settings of the replaced card; covariance_calibration and "
+                                            "input_filter are not carried (fit and set them for this network)"}
     if args.extra:
         card.update(json.loads(args.extra.read_text()))
     args.out.write_text(json.dumps(card, indent=1) + "\n")

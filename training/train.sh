@@ -17,6 +17,9 @@ mkdir -p "$data"
 commit="$(git rev-parse HEAD)"
 training/.venv/bin/python training/train.py --data "$data" --out training/out/run --minutes "$minutes" "$@"
 mkdir -p assets/models
+# The replaced card's stream settings (bone prior, layout correction, fallback) carry over to the new one.
+previous_card="training/out/run/replaced_card.json"
+if [[ -f assets/models/hpstm-bodies.json ]]; then cp assets/models/hpstm-bodies.json "$previous_card"; fi
 cp training/out/run/hpstm.onnx assets/models/hpstm-bodies.onnx
 training/.venv/bin/python training/model_card.py --run training/out/run --commit "$commit" \
-    --command "training/train.sh $minutes $*" --out assets/models/hpstm-bodies.json
+    --command "training/train.sh $minutes $*" --settings-from "$previous_card" --out assets/models/hpstm-bodies.json
