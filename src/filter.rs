@@ -228,18 +228,13 @@ impl LayoutCorrection {
         }
     }
 
-    /// Its settings.
-    pub fn config(&self) -> &LayoutCorrectionConfig {
-        &self.config
-    }
-
     /// Forgets the stream (a new performer or stretch of poses).
     pub fn clear(&mut self) {
         *self = Self::new(self.config);
     }
 
     /// The offset applied to each joint now, in the heading frame, m.
-    pub fn offsets_in_heading(&self) -> [Vector3<f64>; JOINT_COUNT] {
+    fn offsets_in_heading(&self) -> [Vector3<f64>; JOINT_COUNT] {
         if self.weight <= 0.0 {
             return [Vector3::zeros(); JOINT_COUNT];
         }
@@ -317,7 +312,8 @@ pub struct FallbackConfig {
 /// A learned smoother is only as fast as the motion it was trained on: a high knee lift on a treadmill is pulled
 /// towards a gentler one while the covariance stays small. A short Savitzky–Golay fit follows any motion, noise
 /// included. With d = classical − model and m = √(dᵀ(Σ + σ²I)⁻¹d) per joint (σ the classical smoother's own
-/// error, Σ the model's calibrated covariance), smoothed over frames, the output is model + w·d with
+/// error, Σ the covariance passed in: the smoother passes the fused one before its calibration scale, so that
+/// calibrating the covariance does not move poses), smoothed over frames, the output is model + w·d with
 /// w = clamp((m − onset)/(full − onset), 0, 1): ordinary noise leaves m small and the model's pose as it is.
 #[derive(Clone, Debug)]
 pub struct ModelFallback {
@@ -332,11 +328,6 @@ impl ModelFallback {
             config,
             distances: [0.0; JOINT_COUNT],
         }
-    }
-
-    /// Its settings.
-    pub fn config(&self) -> &FallbackConfig {
-        &self.config
     }
 
     /// Forgets the stream.

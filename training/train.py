@@ -207,7 +207,7 @@ def main():
     regression_mix = parse_mix(args.regression_mix)
 
     def refresh_estimator_profiles():
-        if "blazepose" in {**mix, **regression_mix} and "blazepose" not in ESTIMATOR_MODELS:
+        if "blazepose" in mix and "blazepose" not in ESTIMATOR_MODELS:
             model = load_estimator_profile(args.blazepose_profile)
             if model is not None:
                 ESTIMATOR_MODELS["blazepose"] = model
