@@ -292,6 +292,188 @@ pub fn heading_frame(pose: &Pose) -> Matrix3<f64> {
     Matrix3::from_columns(&[left.cross(&up), left, up])
 }
 
+/// Settings of [`LineOfSight`]: the model card's `line_of_sight` section.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LineOfSightConfig {
+    /// Half width of the Savitzky–Golay fit (order 3) along the line of sight, frames.
+    pub half_frames: usize,
+    /// Memory of the input's residual scatter (an exponential one of this many frames).
+    pub horizon_frames: f64,
+    /// Pseudo-frames of round scatter the estimate starts from.
+    pub prior_frames: f64,
+    /// A standard deviation added to the second axis's before the two are compared, so that the residual of
+    /// clean but fast motion (a few millimetres, along a jump) does not count as a direction, m.
+    pub floor_m: f64,
+    /// Ratio of the residual variance along the noisiest direction to that along the second (plus the floor's)
+    /// up to which nothing is smoothed.
+    pub onset_ratio: f64,
+    /// Ratio from which the fit is taken whole (linear in between).
+    pub full_ratio: f64,
+    /// With a weight: the pose's component moves by this share towards the fit of the raw input (frames after it
+    /// from the input); without: towards the fit of the fused poses (frames after it as far as fused so far).
+    pub weight: Option<f64>,
+}
+
+/// A monocular estimator errs most along the camera's line of sight: depth is what one image says least about.
+/// The smoothed pose's component along that direction is smoothed once more, over time.
+///
+/// The direction is not given; the input shows it. The scatter of the input's high-frequency residual (input −
+/// a short Savitzky–Golay fit of it, over every joint, decayed over `horizon_frames`) has its largest axis along
+/// the line of sight when the camera stands still, and is round when the noise is (a motion-capture rig, the
+/// textbook mixes): the step acts by how much the largest axis exceeds the second, so round noise leaves the pose
+/// alone. The fit runs over the fused poses around the frame: the emitted ones before it and, after it, the
+/// fusions not yet complete (the windows that reached them so far), so it adds no latency. Only the component
+/// along the line of sight changes; across it the model's pose stands.
+#[derive(Clone, Debug)]
+pub struct LineOfSight {
+    config: LineOfSightConfig,
+    scatter: Matrix3<f64>,
+    weight: f64,
+    /// The poses of the frames before the current one as they came in (at most `half_frames`), oldest first.
+    past: std::collections::VecDeque<Pose>,
+    /// Savitzky–Golay centre weights for each half width up to `half_frames`.
+    weights: Vec<Vec<f64>>,
+}
+
+impl LineOfSight {
+    /// A step that has seen nothing yet (it changes no pose until the input shows a direction).
+    pub fn new(config: LineOfSightConfig) -> Self {
+        let weights = (0..=config.half_frames)
+            .map(|half| crate::smooth::savgol::centre_weights(half, 3))
+            .collect();
+        LineOfSight {
+            config,
+            scatter: Matrix3::zeros(),
+            weight: 0.0,
+            past: std::collections::VecDeque::with_capacity(config.half_frames + 1),
+            weights,
+        }
+    }
+
+    /// The weight of the input's fit, if the step blends the input (see [`LineOfSightConfig::weight`]).
+    pub fn input_weight(&self) -> Option<f64> {
+        self.config.weight
+    }
+
+    /// Frames after the current one that [`LineOfSight::smooth`] fits over (at most).
+    pub fn half_frames(&self) -> usize {
+        self.config.half_frames
+    }
+
+    /// `pose` with its component along the line of sight moved towards the cubic fit of `inputs` around frame
+    /// `at` (`half_frames` on each side, fewer where `inputs` ends).
+    pub fn blend_input(
+        &self,
+        pose: &Pose,
+        inputs: &std::collections::VecDeque<Pose>,
+        at: usize,
+    ) -> Pose {
+        let mut out = *pose;
+        let Some((axis, share)) = self.direction() else {
+            return out;
+        };
+        let half = self
+            .config
+            .half_frames
+            .min(at)
+            .min(inputs.len().saturating_sub(at + 1));
+        if half < 2 {
+            return out;
+        }
+        let weights = &self.weights[half];
+        let share = share * self.config.weight.unwrap_or(1.0).clamp(0.0, 1.0);
+        for (j, joint) in out.iter_mut().enumerate() {
+            let fit: f64 = weights
+                .iter()
+                .zip(inputs.range(at - half..=at + half))
+                .map(|(w, input)| w * input[j].dot(&axis))
+                .sum();
+            *joint += axis * (share * (fit - pose[j].dot(&axis)));
+        }
+        out
+    }
+
+    /// Forgets the stream.
+    pub fn clear(&mut self) {
+        self.scatter = Matrix3::zeros();
+        self.weight = 0.0;
+        self.past.clear();
+    }
+
+    /// Adds one frame's residual of the model's input against a short classical fit of it.
+    pub fn observe(&mut self, input: &Pose, fit: &Pose) {
+        let mut frame = Matrix3::zeros();
+        for (i, f) in input.iter().zip(fit) {
+            let r = i - f;
+            if !r.iter().all(|c| c.is_finite()) {
+                return;
+            }
+            frame += r * r.transpose();
+        }
+        let decay = 1.0 - 1.0 / self.config.horizon_frames.max(1.0);
+        self.scatter = self.scatter * decay + frame / JOINT_COUNT as f64;
+        self.weight = self.weight * decay + 1.0;
+    }
+
+    /// The line of sight as the input shows it so far, and the share of the fit to apply (0..1).
+    pub fn direction(&self) -> Option<(Vector3<f64>, f64)> {
+        if self.weight <= 0.0 {
+            return None;
+        }
+        let c = self.config;
+        // Shrunk towards a round scatter of the same size by `prior_frames` pseudo-frames: the first frames'
+        // scatter is a handful of samples, and its longest axis is not yet the camera's.
+        let prior = c.prior_frames.max(0.0);
+        let round = Matrix3::identity() * (self.scatter.trace() / (3.0 * self.weight));
+        let scatter = (self.scatter + round * prior) / (self.weight + prior);
+        let eigen = scatter.symmetric_eigen();
+        let mut order = [0, 1, 2];
+        order.sort_by(|a, b| eigen.eigenvalues[*b].total_cmp(&eigen.eigenvalues[*a]));
+        let ratio = eigen.eigenvalues[order[0]]
+            / (eigen.eigenvalues[order[1]].max(0.0) + c.floor_m * c.floor_m).max(MIN_VARIANCE_M2);
+        let share = ((ratio - c.onset_ratio) / (c.full_ratio - c.onset_ratio).max(f64::EPSILON))
+            .clamp(0.0, 1.0);
+        let axis: Vector3<f64> = eigen.eigenvectors.column(order[0]).into_owned();
+        (share > 0.0 && axis.iter().all(|v| v.is_finite())).then_some((axis, share))
+    }
+
+    /// `current` with its component along the line of sight moved towards the cubic fit over the poses before it
+    /// (those passed to earlier calls) and `future` (the poses after it as far as they are known, nearest first):
+    /// `half_frames` on each side, fewer where either side has fewer, none below two. `current` then joins the
+    /// poses before the next frame.
+    pub fn smooth(&mut self, current: &Pose, future: &[Pose]) -> Pose {
+        let mut out = *current;
+        let half = self
+            .config
+            .half_frames
+            .min(self.past.len())
+            .min(future.len());
+        if std::env::var_os("LOSDBG").is_some() && self.weight as usize % 20 == 0 {
+            eprintln!("w {:.0} dir {:?}", self.weight, self.direction());
+        }
+        if let (Some((axis, share)), true) = (self.direction(), half >= 2) {
+            let weights = &self.weights[half];
+            let before = self.past.len() - half;
+            for (j, joint) in out.iter_mut().enumerate() {
+                let along = |pose: &Pose| pose[j].dot(&axis);
+                let mut fit = weights[half] * along(current);
+                for k in 0..half {
+                    fit += weights[k] * along(&self.past[before + k]);
+                    fit += weights[half + 1 + k] * along(&future[k]);
+                }
+                *joint += axis * (share * (fit - along(current)));
+            }
+        }
+        if self.config.half_frames > 0 {
+            if self.past.len() == self.config.half_frames {
+                self.past.pop_front();
+            }
+            self.past.push_back(*current);
+        }
+        out
+    }
+}
+
 /// Settings of [`ModelFallback`]: the model card's `classical_fallback` section.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FallbackConfig {
