@@ -33,7 +33,7 @@ use ort::value::TensorRef;
 
 use crate::filter::{
     BoneLengthPrior, FallbackConfig, FrameFusion, Fusion, LayoutCorrection, LayoutCorrectionConfig,
-    LineOfSight, LineOfSightConfig, ModelFallback,
+    ModelFallback,
 };
 use crate::native::NativeError;
 use crate::skeleton::{JOINT_COUNT, Pose, nearest_with_bone_lengths};
@@ -404,14 +404,11 @@ pub struct Hpstm {
     raw_tail: VecDeque<Pose>,
     layout: Option<LayoutCorrection>,
     fallback: Option<ModelFallback>,
-    line_of_sight: Option<LineOfSight>,
     /// The classical smoother the fallback compares with, fed the model's input, and its frames not yet emitted.
     reference: SavitzkyGolay,
     reference_frames: VecDeque<SmoothedFrame>,
     /// What one push or flush of `reference` emitted (reused between calls).
     reference_out: Vec<SmoothedFrame>,
-    /// The fused poses after the emitted frame, as far as they are known, for the line of sight (reused).
-    future: Vec<Pose>,
 }
 
 impl Hpstm {
@@ -451,21 +448,6 @@ impl Hpstm {
             .fallback
             .resolve(|| card.fallback())
             .filter(|_| config.lookahead_frames >= reference.lookahead_frames());
-        let line_of_sight = std::env::var("ESFP_LOS")
-            .ok()
-            .and_then(|v| {
-                let p: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
-                (p.len() == 6 || p.len() == 7).then(|| LineOfSightConfig {
-                    half_frames: p[0] as usize,
-                    horizon_frames: p[1],
-                    prior_frames: p[2],
-                    floor_m: p[3],
-                    onset_ratio: p[4],
-                    full_ratio: p[5],
-                    weight: p.get(6).copied(),
-                })
-            })
-            .filter(|_| config.lookahead_frames >= reference.lookahead_frames());
         Ok(Self {
             config: HpstmConfig {
                 batch_windows: batch,
@@ -494,12 +476,10 @@ impl Hpstm {
             residuals: VecDeque::with_capacity(RESIDUAL_FRAMES + 1),
             raw_tail: VecDeque::with_capacity(3),
             layout: layout_correction.map(LayoutCorrection::new),
-            line_of_sight: line_of_sight.map(LineOfSight::new),
             fallback: fallback.map(ModelFallback::new),
             reference,
             reference_frames: VecDeque::with_capacity(WINDOW + batch),
             reference_out: Vec::with_capacity(WINDOW),
-            future: Vec::with_capacity(WINDOW),
         })
     }
 
@@ -703,56 +683,28 @@ impl Hpstm {
             .copied()
     }
 
-    /// The classical fit of the frame being emitted (`next_emit`), once the reference smoother has emitted it.
-    fn reference_of_emitted(&mut self) -> Option<Pose> {
-        while self
-            .reference_frames
-            .front()
-            .is_some_and(|frame| frame.index < self.next_emit)
-        {
-            self.reference_frames.pop_front();
-        }
-        self.reference_frames
-            .front()
-            .filter(|frame| frame.index == self.next_emit)
-            .map(|frame| frame.pose)
-    }
-
-    /// The steps between the fusion and the skeleton: the line of sight, the stream's layout, then the classical
-    /// fallback.
+    /// The steps between the fusion and the skeleton: the stream's layout, then the classical fallback.
     fn correct_fused(&mut self, fused: Pose, covariance: &[Matrix3<f64>; JOINT_COUNT]) -> Pose {
         let mut pose = fused;
         let input = self.input_of_emitted();
-        let classical = self.reference_of_emitted();
-        let last = self.last_real_frame();
-        if let Some(line_of_sight) = self.line_of_sight.as_mut() {
-            if let (Some(input), Some(classical)) = (input, classical) {
-                line_of_sight.observe(&input, &classical);
-            }
-            if line_of_sight.input_weight().is_some() {
-                if let Some(last) = last {
-                    let history_start = last + 1 - self.history.len() as u64;
-                    if let Some(at) = self.next_emit.checked_sub(history_start) {
-                        pose = line_of_sight.blend_input(&pose, &self.history, at as usize);
-                    }
-                }
-            } else {
-                self.future.clear();
-                let half = line_of_sight.half_frames();
-                self.future.extend(
-                    self.pending
-                        .iter()
-                        .take(half)
-                        .map_while(|fusion| fusion.fused().map(|(pose, _)| pose)),
-                );
-                pose = line_of_sight.smooth(&pose, &self.future);
-            }
-        }
         if let (Some(layout), Some(input)) = (self.layout.as_mut(), input) {
             pose = layout.correct(&pose, &input);
         }
-        if let (Some(fallback), Some(classical)) = (self.fallback.as_mut(), classical) {
-            pose = fallback.blend(&pose, covariance, &classical);
+        if let Some(fallback) = self.fallback.as_mut() {
+            while self
+                .reference_frames
+                .front()
+                .is_some_and(|frame| frame.index < self.next_emit)
+            {
+                self.reference_frames.pop_front();
+            }
+            if let Some(classical) = self
+                .reference_frames
+                .front()
+                .filter(|frame| frame.index == self.next_emit)
+            {
+                pose = fallback.blend(&pose, covariance, &classical.pose);
+            }
         }
         pose
     }
@@ -868,10 +820,6 @@ impl Smoother for Hpstm {
 }
 
 impl Hpstm {
-    fn needs_reference(&self) -> bool {
-        self.fallback.is_some() || self.line_of_sight.is_some()
-    }
-
     fn input_median(&self) -> bool {
         self.config.input_median.unwrap_or(false)
     }
@@ -879,20 +827,16 @@ impl Hpstm {
     fn push_filtered(&mut self, pose: &Pose, out: &mut Vec<SmoothedFrame>) {
         // A frame is emitted when the batch holding the window `lookahead` after it runs, so with batched windows
         // it can lag the newest input by a window and a batch; its raw input must still be here then.
-        let sight_frames = self
-            .line_of_sight
-            .as_ref()
-            .map_or(0, LineOfSight::half_frames);
-        if self.history.len() >= WINDOW + self.config.batch_windows + sight_frames {
+        if self.history.len() >= WINDOW + self.config.batch_windows {
             self.history.pop_front();
         }
         self.history.push_back(*pose);
-        let frame = self.frames_pushed;
-        self.frames_pushed += 1;
-        if self.needs_reference() {
+        if self.fallback.is_some() {
             self.reference.push(pose, &mut self.reference_out);
             self.reference_frames.extend(self.reference_out.drain(..));
         }
+        let frame = self.frames_pushed;
+        self.frames_pushed += 1;
         let fusion = self
             .spare
             .pop()
@@ -908,7 +852,7 @@ impl Hpstm {
         let Some(last) = self.last_real_frame() else {
             return;
         };
-        if self.needs_reference() {
+        if self.fallback.is_some() {
             self.reference.flush(&mut self.reference_out);
             self.reference_frames.extend(self.reference_out.drain(..));
         }
@@ -937,9 +881,6 @@ impl Hpstm {
         }
         if let Some(fallback) = self.fallback.as_mut() {
             fallback.clear();
-        }
-        if let Some(line_of_sight) = self.line_of_sight.as_mut() {
-            line_of_sight.clear();
         }
         self.reference.reset();
         self.reference_frames.clear();
