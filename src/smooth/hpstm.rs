@@ -22,7 +22,10 @@
 //! ([`crate::filter::LayoutCorrection`], card `layout_correction`); the Savitzky–Golay pose where the model
 //! disagrees with it beyond its covariance ([`crate::filter::ModelFallback`], card `classical_fallback`); the
 //! stream's one skeleton ([`HpstmConfig::constant_bones`], card `bone_prior`); then the covariance's calibration
-//! and residual term ([`RESIDUAL_FRAMES`], card `covariance_calibration`).
+//! and residual term ([`RESIDUAL_FRAMES`], card `covariance_calibration`). A model without a card runs with none of
+//! them; a card that is there but unusable (not JSON, a step's section short of a number, a negative scale) stops
+//! [`Hpstm::new`] with [`HpstmError::Card`], since a smoother quietly without its calibration would also move the
+//! retargeter's slow and hold thresholds.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -89,6 +92,15 @@ pub enum HpstmError {
         max: usize,
         /// The model's window, frames.
         window: usize,
+    },
+    /// The model card beside the model exists but cannot be read, is not JSON, or holds a setting the smoother
+    /// cannot use (a card without such mistakes, or no card at all, is fine).
+    #[error("the model card {path} beside the smoothing model: {problem}")]
+    Card {
+        /// The `.json` file.
+        path: PathBuf,
+        /// What is wrong with it.
+        problem: String,
     },
     /// Inference itself failed.
     #[error("smoothing model inference failed: {message}")]
@@ -236,13 +248,98 @@ pub fn card_bone_prior_exponent(model: &Path) -> f64 {
 /// The settings a model card gives the smoother, read once (a card holds every evaluation report, so it is large).
 struct ModelCard(Option<serde_json::Value>);
 
+/// Numbers a card may hold (each optional), all finite and non-negative where present.
+const CARD_NUMBERS: [(&str, &str); 5] = [
+    ("covariance_calibration", "scale"),
+    ("covariance_calibration", "residual_weight"),
+    ("covariance_calibration", "residual_floor_m2"),
+    ("bone_prior", "exponent"),
+    ("input_filter", "median_frames"),
+];
+
+/// Sections that switch a stream step on, and the numbers each needs whole.
+const CARD_STEPS: [(&str, [&str; 4]); 2] = [
+    (
+        "layout_correction",
+        [
+            "horizon_frames",
+            "shrink_frames",
+            "residual_clip_m",
+            "correlation_frames",
+        ],
+    ),
+    (
+        "classical_fallback",
+        ["reference_sigma_m", "onset", "full", "smoothing"],
+    ),
+];
+
 impl ModelCard {
+    /// The card beside `model`, none if there is no such file; an error if there is one the smoother cannot use,
+    /// rather than a smoother that silently runs without its calibration or steps.
+    fn load(model: &Path) -> Result<Self, HpstmError> {
+        let path = model.with_extension("json");
+        let problem = |problem: String| HpstmError::Card {
+            path: path.clone(),
+            problem,
+        };
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(ModelCard(None));
+            }
+            Err(error) => return Err(problem(format!("cannot read it: {error}"))),
+        };
+        let card: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|error| problem(format!("not valid JSON: {error}")))?;
+        if !card.is_object() {
+            return Err(problem("not a JSON object".into()));
+        }
+        let usable = |value: &serde_json::Value| {
+            value
+                .as_f64()
+                .is_some_and(|number| number.is_finite() && number >= 0.0)
+        };
+        for (section, key) in CARD_NUMBERS {
+            let value = &card[section][key];
+            if !value.is_null() && !usable(value) {
+                return Err(problem(format!(
+                    "`{section}.{key}` is {value}, not a finite non-negative number"
+                )));
+            }
+        }
+        let median = &card["input_filter"]["median_frames"];
+        if !median.is_null()
+            && !matches!(median.as_f64(), Some(frames) if frames == 1.0 || frames == 3.0)
+        {
+            return Err(problem(format!(
+                "`input_filter.median_frames` is {median}; the smoother runs a median of 3 frames or none (1)"
+            )));
+        }
+        let weighting = &card["bone_prior"]["weighting"];
+        if !weighting.is_null() && weighting != "length_precision" {
+            return Err(problem(format!(
+                "`bone_prior.weighting` is {weighting}; the only weighting is \"length_precision\""
+            )));
+        }
+        for (section, keys) in CARD_STEPS {
+            let settings = &card[section];
+            if settings.is_null() {
+                continue;
+            }
+            if let Some(key) = keys.iter().find(|key| !usable(&settings[**key])) {
+                return Err(problem(format!(
+                    "section `{section}` switches a step on but `{section}.{key}` is not a finite non-negative number"
+                )));
+            }
+        }
+        Ok(ModelCard(Some(card)))
+    }
+
+    /// The card as [`ModelCard::load`] reads it, none where it cannot (the diagnostics' view: a smoother would not
+    /// start with such a card).
     fn beside(model: &Path) -> Self {
-        ModelCard(
-            std::fs::read_to_string(model.with_extension("json"))
-                .ok()
-                .and_then(|text| serde_json::from_str(&text).ok()),
-        )
+        Self::load(model).unwrap_or(ModelCard(None))
     }
 
     /// A finite, non-negative number at `section.key`.
@@ -421,9 +518,9 @@ impl Hpstm {
                 window: WINDOW,
             });
         }
+        let card = ModelCard::load(&config.model)?;
         let session = load_session(&config.model, config.threads.max(1))?;
         let batch = config.batch_windows.max(1);
-        let card = ModelCard::beside(&config.model);
         let covariance_scale = config
             .covariance_scale
             .unwrap_or_else(|| card.covariance_scale());

@@ -192,3 +192,84 @@ fn the_cards_stream_steps_run_and_keep_stream_and_batch_alike() {
         "the card's steps change nothing"
     );
 }
+
+/// A card beside the model that the smoother cannot use stops it with a message naming the card and the mistake,
+/// in the library and on the command line, instead of a smoother that silently runs without its calibration or
+/// stream steps; a model with no card at all runs as it is.
+#[test]
+fn a_card_the_smoother_cannot_use_stops_it_with_a_message() {
+    use esfp::smooth::hpstm::{Hpstm, HpstmConfig, HpstmError, default_model_path};
+    if std::env::var_os("ESFP_HPSTM_MODEL").is_some() {
+        crate::util::skip("ESFP_HPSTM_MODEL points the smoother at another model than the card's");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("esfp-bad-card-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("copy.onnx");
+    let card_path = dir.join("copy.json");
+    std::fs::copy(default_model_path(), &model).expect("the committed model copies");
+    let smoother = |model: &std::path::Path| {
+        Hpstm::new(HpstmConfig {
+            model: model.to_path_buf(),
+            ..HpstmConfig::default()
+        })
+    };
+    assert!(smoother(&model).is_ok(), "a model without a card runs");
+
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(CARD).expect("the card exists")).unwrap();
+    let mut without_key = card.clone();
+    without_key["layout_correction"]
+        .as_object_mut()
+        .expect("the card has a layout correction")
+        .remove("horizon_frames");
+    let mut negative = card.clone();
+    negative["covariance_calibration"]["scale"] = serde_json::json!(-1.0);
+    let mut median = card.clone();
+    median["input_filter"]["median_frames"] = serde_json::json!(5);
+    let cases = [
+        ("{ \"scale\": ".to_string(), "not valid JSON"),
+        (without_key.to_string(), "layout_correction.horizon_frames"),
+        (negative.to_string(), "covariance_calibration.scale"),
+        (median.to_string(), "input_filter.median_frames"),
+    ];
+    for (text, named) in &cases {
+        std::fs::write(&card_path, text).unwrap();
+        match smoother(&model) {
+            Err(error @ HpstmError::Card { .. }) => {
+                let message = error.to_string();
+                assert!(
+                    message.contains("copy.json") && message.contains(named),
+                    "{message}"
+                );
+            }
+            Err(other) => panic!("another error than the card's: {other}"),
+            Ok(_) => panic!("a smoother started with a card that says {named} wrong"),
+        }
+    }
+
+    // The command line says it and fails; nothing is evaluated with a half-read card.
+    let output = crate::util::esfp()
+        .args([
+            "eval",
+            "--demo",
+            "--profile",
+            "complex",
+            "--methods",
+            "hpstm",
+        ])
+        .arg("--json")
+        .arg(dir.join("report.json"))
+        .env("ESFP_HPSTM_MODEL", &model)
+        .output()
+        .expect("esfp runs");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "esfp eval ran with a broken card");
+    assert!(
+        stderr.contains("copy.json") && stderr.contains("input_filter.median_frames"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!dir.join("report.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
