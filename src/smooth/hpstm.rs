@@ -862,14 +862,63 @@ impl Hpstm {
     }
 }
 
-impl Smoother for Hpstm {
-    fn name(&self) -> String {
+impl Hpstm {
+    /// The registry name this smoother answers to (`hpstm`, `hpstm-k2`, `hpstm-uniform`, …; see
+    /// [`parse_method_name`]).
+    pub fn method_name(&self) -> String {
         let base = if self.config.lookahead_frames == FULL_LOOKAHEAD {
             "hpstm".to_string()
         } else {
             format!("hpstm-k{}", self.config.lookahead_frames)
         };
         format!("{base}{}", self.config.fusion.suffix())
+    }
+}
+
+impl Smoother for Hpstm {
+    /// The registry name, then the model file and what its card switched on, so that a report says which stream
+    /// steps ran.
+    fn name(&self) -> String {
+        let c = &self.config;
+        let mut steps = Vec::new();
+        if self.input_median() {
+            steps.push("input median 3".to_string());
+        }
+        if self.layout.is_some() {
+            steps.push("layout correction".into());
+        }
+        if self.fallback.is_some() {
+            steps.push("classical fallback".into());
+        }
+        if c.constant_bones {
+            let exponent = c.bone_prior_exponent.unwrap_or(0.0);
+            let precision = if c.bone_prior_precision == Some(true) {
+                ", length precision"
+            } else {
+                ""
+            };
+            steps.push(format!(
+                "one skeleton (window weight f^{exponent}{precision})"
+            ));
+        }
+        let weight = c.residual_weight.unwrap_or(0.0);
+        let residual = if weight > 0.0 {
+            format!(
+                " + residual term (w {weight}, τ {} m²)",
+                c.residual_floor_m2.unwrap_or(0.0)
+            )
+        } else {
+            String::new()
+        };
+        steps.push(format!(
+            "covariance × {}{residual}",
+            c.covariance_scale.unwrap_or(1.0)
+        ));
+        let file = c.model.file_name().map_or_else(
+            || c.model.display().to_string(),
+            |f| f.to_string_lossy().into_owned(),
+        );
+        format!("{} ({file}: {})", self.method_name(), steps.join(", "))
     }
 
     fn lookahead_frames(&self) -> usize {

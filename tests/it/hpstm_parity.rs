@@ -163,7 +163,8 @@ fn fused_stream_matches_the_reference_fusion_at_any_batch_size() {
         let expected = poses(&fixture["fused"][name]);
         for batch in [1, 7] {
             let mut model = smoother(lookahead, fusion, batch);
-            assert_eq!(model.name(), name);
+            assert_eq!(model.method_name(), name);
+            assert!(model.name().starts_with(&format!("{name} (")));
             let out = smooth_clip(&mut model, &noisy);
             assert!(out.iter().enumerate().all(|(k, f)| f.index == k as u64));
             assert!(out.iter().all(|f| f.covariance.is_some()));
