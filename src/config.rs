@@ -358,7 +358,8 @@ impl Config {
 const KEY_DOCS: &[(&str, &str)] = &[
     (
         "smoother",
-        "Temporal smoother by name: savgol, one-euro, kalman, kalman-rts, particle, or none.",
+        "Temporal smoother by name: savgol, one-euro, kalman, kalman-rts, particle, none, or the learned hpstm \
+         (`hpstm` waits 31 frames, `hpstm-kN` N + 1).",
     ),
     (
         "playback",

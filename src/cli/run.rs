@@ -74,8 +74,8 @@ pub struct RunArgs {
     /// How the robot is mounted relative to the performer; overrides the configuration.
     #[arg(long, value_enum)]
     pub calibration: Option<CalibrationChoice>,
-    /// Temporal smoother before retargeting (savgol, one-euro, kalman, kalman-rts, particle, or none);
-    /// overrides the configuration (default savgol).
+    /// Temporal smoother before retargeting (savgol, one-euro, kalman, kalman-rts, particle, none, or the learned
+    /// hpstm: `hpstm` waits 31 frames, `hpstm-kN` N + 1); overrides the configuration (default savgol).
     #[arg(long, value_name = "NAME")]
     pub smoother: Option<String>,
     /// realtime: the arm mirrors the motion in time (lagging where the person is faster than the speed limit);
