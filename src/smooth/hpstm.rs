@@ -249,30 +249,37 @@ pub fn card_bone_prior_exponent(model: &Path) -> f64 {
 struct ModelCard(Option<serde_json::Value>);
 
 /// Numbers a card may hold (each optional), all finite and non-negative where present.
-const CARD_NUMBERS: [(&str, &str); 5] = [
+const CARD_NUMBERS: [(&str, &str); 4] = [
     ("covariance_calibration", "scale"),
     ("covariance_calibration", "residual_weight"),
     ("covariance_calibration", "residual_floor_m2"),
     ("bone_prior", "exponent"),
-    ("input_filter", "median_frames"),
 ];
 
-/// Sections that switch a stream step on, and the numbers each needs whole.
-const CARD_STEPS: [(&str, [&str; 4]); 2] = [
-    (
-        "layout_correction",
-        [
-            "horizon_frames",
-            "shrink_frames",
-            "residual_clip_m",
-            "correlation_frames",
-        ],
-    ),
-    (
-        "classical_fallback",
-        ["reference_sigma_m", "onset", "full", "smoothing"],
-    ),
-];
+/// A section that switches a stream step on, and the numbers it needs whole.
+type CardStep = (&'static str, [&'static str; 4]);
+
+const LAYOUT_CORRECTION: CardStep = (
+    "layout_correction",
+    [
+        "horizon_frames",
+        "shrink_frames",
+        "residual_clip_m",
+        "correlation_frames",
+    ],
+);
+
+const CLASSICAL_FALLBACK: CardStep = (
+    "classical_fallback",
+    ["reference_sigma_m", "onset", "full", "smoothing"],
+);
+
+/// A card value as the smoother can use a number: finite and non-negative.
+fn usable_number(value: &serde_json::Value) -> Option<f64> {
+    value
+        .as_f64()
+        .filter(|number| number.is_finite() && *number >= 0.0)
+}
 
 impl ModelCard {
     /// The card beside `model`, none if there is no such file; an error if there is one the smoother cannot use,
@@ -295,14 +302,9 @@ impl ModelCard {
         if !card.is_object() {
             return Err(problem("not a JSON object".into()));
         }
-        let usable = |value: &serde_json::Value| {
-            value
-                .as_f64()
-                .is_some_and(|number| number.is_finite() && number >= 0.0)
-        };
         for (section, key) in CARD_NUMBERS {
             let value = &card[section][key];
-            if !value.is_null() && !usable(value) {
+            if !value.is_null() && usable_number(value).is_none() {
                 return Err(problem(format!(
                     "`{section}.{key}` is {value}, not a finite non-negative number"
                 )));
@@ -322,12 +324,15 @@ impl ModelCard {
                 "`bone_prior.weighting` is {weighting}; the only weighting is \"length_precision\""
             )));
         }
-        for (section, keys) in CARD_STEPS {
+        for (section, keys) in [LAYOUT_CORRECTION, CLASSICAL_FALLBACK] {
             let settings = &card[section];
             if settings.is_null() {
                 continue;
             }
-            if let Some(key) = keys.iter().find(|key| !usable(&settings[**key])) {
+            if let Some(key) = keys
+                .iter()
+                .find(|key| usable_number(&settings[**key]).is_none())
+            {
                 return Err(problem(format!(
                     "section `{section}` switches a step on but `{section}.{key}` is not a finite non-negative number"
                 )));
@@ -346,8 +351,13 @@ impl ModelCard {
     fn number(&self, section: &str, key: &str) -> Option<f64> {
         self.0
             .as_ref()
-            .and_then(|card| card[section][key].as_f64())
-            .filter(|value| value.is_finite() && *value >= 0.0)
+            .and_then(|card| usable_number(&card[section][key]))
+    }
+
+    /// A step's four numbers, in the order of its keys; none unless the card holds all of them.
+    fn step(&self, (section, keys): CardStep) -> Option<[f64; 4]> {
+        let [a, b, c, d] = keys.map(|key| self.number(section, key));
+        Some([a?, b?, c?, d?])
     }
 
     fn calibration(&self, key: &str) -> Option<f64> {
@@ -384,22 +394,27 @@ impl ModelCard {
     }
 
     fn layout_correction(&self) -> Option<LayoutCorrectionConfig> {
-        let key = |name| self.number("layout_correction", name);
+        let [
+            horizon_frames,
+            shrink_frames,
+            residual_clip_m,
+            correlation_frames,
+        ] = self.step(LAYOUT_CORRECTION)?;
         Some(LayoutCorrectionConfig {
-            horizon_frames: key("horizon_frames")?,
-            shrink_frames: key("shrink_frames")?,
-            residual_clip_m: key("residual_clip_m")?,
-            correlation_frames: key("correlation_frames")?,
+            horizon_frames,
+            shrink_frames,
+            residual_clip_m,
+            correlation_frames,
         })
     }
 
     fn fallback(&self) -> Option<FallbackConfig> {
-        let key = |name| self.number("classical_fallback", name);
+        let [reference_sigma_m, onset, full, smoothing] = self.step(CLASSICAL_FALLBACK)?;
         Some(FallbackConfig {
-            reference_sigma_m: key("reference_sigma_m")?,
-            onset: key("onset")?,
-            full: key("full")?,
-            smoothing: key("smoothing")?,
+            reference_sigma_m,
+            onset,
+            full,
+            smoothing,
         })
     }
 }
