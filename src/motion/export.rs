@@ -183,6 +183,17 @@ pub fn export_split(
     show_progress: bool,
 ) -> Result<ExportSummary, ExportError> {
     let clips = load_split(split, max_clips, show_progress)?;
+    export_clips(&clips, split.name(), out, mirror)
+}
+
+/// Writes `<out>/<name>.npy` and `<out>/<name>.json` for `clips` (any clips the loaders read, the demo's too), in
+/// the format of [`export_split`]: what the analysis scripts read when a clip is in no split.
+pub fn export_clips(
+    clips: &[Clip],
+    name: &str,
+    out: &Path,
+    mirror: bool,
+) -> Result<ExportSummary, ExportError> {
     std::fs::create_dir_all(out).map_err(|source| ExportError::Write {
         path: out.to_path_buf(),
         source,
@@ -209,7 +220,6 @@ pub fn export_split(
             rows.extend(version.frames.iter());
         }
     }
-    let name = split.name();
     let npy = out.join(format!("{name}.npy"));
     write_file(&npy, &npy_bytes(&rows))?;
     let mut warnings = Vec::new();

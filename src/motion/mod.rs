@@ -94,6 +94,12 @@ pub enum MotionError {
         /// The folder.
         path: PathBuf,
     },
+    /// A motion file or folder given by path does not exist.
+    #[error("{}: no such file or folder", path.display())]
+    NotFound {
+        /// The path as given.
+        path: PathBuf,
+    },
     /// A file or folder of `../shared/data` that a split needs is absent.
     #[error("{} is missing: the shared motion data is not where it should be", path.display())]
     MissingData {
@@ -288,7 +294,7 @@ pub fn bvh_files(path: &Path) -> Result<Vec<PathBuf>, MotionError> {
         return Ok(vec![path.to_path_buf()]);
     }
     if !path.exists() {
-        return Err(MotionError::MissingData {
+        return Err(MotionError::NotFound {
             path: path.to_path_buf(),
         });
     }

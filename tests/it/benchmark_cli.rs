@@ -170,3 +170,108 @@ fn dataset_export_writes_a_numpy_array_and_its_index() {
         total as usize * 24 * 3 * 4
     );
 }
+
+/// The shape `[frames, 24, 3]` an exported `.npy` header states, and the frames the index lists.
+fn exported_frames(dir: &Path, name: &str) -> (String, u64) {
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap())
+            .unwrap();
+    let listed = index["clips"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["frames"].as_u64().unwrap())
+        .sum();
+    let bytes = std::fs::read(dir.join(format!("{name}.npy"))).unwrap();
+    let header_length = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let header = std::str::from_utf8(&bytes[10..10 + header_length])
+        .unwrap()
+        .to_string();
+    (header, listed)
+}
+
+#[test]
+fn dataset_export_writes_given_clips_and_the_demo_in_the_split_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let output = esfp()
+        .args([
+            "dataset", "export", "--demo", "--mirror", "--name", "demo", "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let (header, listed) = exported_frames(dir.path(), "demo");
+    let demo_frames = esfp::motion::procedural::demo_clip().frames.len() as u64;
+    assert_eq!(listed, 2 * demo_frames);
+    assert!(
+        header.contains(&format!("'shape': ({listed}, 24, 3)")),
+        "{header}"
+    );
+
+    // A BVH file given by path joins the same export, in the order given.
+    let clip = Path::new(SUBSET).join("dataset-2_walk_normal_001.bvh");
+    if clip.is_file() {
+        let output = esfp()
+            .args(["dataset", "export", "--demo", "--clips"])
+            .arg(&clip)
+            .arg("--out")
+            .arg(dir.path())
+            .output()
+            .unwrap();
+        assert!(output.status.success());
+        let index: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("clips.json")).unwrap())
+                .unwrap();
+        let names: Vec<&str> = index["clips"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["name"].as_str().unwrap())
+            .collect();
+        assert_eq!(names.len(), 2);
+        assert!(names[0].contains("walk_normal_001"), "{names:?}");
+    } else {
+        crate::util::skip(&format!("{} is missing", clip.display()));
+    }
+
+    // What a user can get wrong: a path that is not there, a split beside clips, a name that is a path.
+    let missing = dir.path().join("no-such.bvh");
+    let output = esfp()
+        .args(["dataset", "export", "--clips"])
+        .arg(&missing)
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(
+        stderr.contains("no-such.bvh: no such file or folder") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    for args in [
+        &["--split", "test", "--demo"][..],
+        &["--demo", "--name", "../escape"][..],
+        &[][..],
+    ] {
+        let output = esfp()
+            .args(["dataset", "export"])
+            .args(args)
+            .arg("--out")
+            .arg(dir.path())
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            !output.status.success() && !stderr.contains("panicked"),
+            "{args:?}: {stderr}"
+        );
+    }
+    assert!(!dir.path().join("escape.npy").exists());
+    assert!(!dir.path().parent().unwrap().join("escape.npy").exists());
+}
