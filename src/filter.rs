@@ -13,9 +13,6 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::skeleton::{BONE_COUNT, JOINT_COUNT, Pose, bone_lengths, bones};
 
-mod noise_wiener;
-pub use noise_wiener::{NoiseStatistics, NoiseWiener, NoiseWienerConfig};
-
 /// How predictions of one frame are combined.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[non_exhaustive]

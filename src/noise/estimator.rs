@@ -135,23 +135,12 @@ fn runs(rng: &mut StdRng, frames: usize, rate: f64, mean_frames: f64) -> Vec<boo
 
 /// `frames` corrupted by `model` with random draws from `rng`.
 pub fn corrupt(frames: &[Pose], model: &EstimatorNoise, rng: &mut StdRng) -> Vec<Pose> {
-    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
-    corrupt_seen_from(frames, model, azimuth, rng)
-}
-
-/// [`corrupt`] with the camera's line of sight given: horizontal, at `azimuth_rad` from +x towards +y.
-pub fn corrupt_seen_from(
-    frames: &[Pose],
-    model: &EstimatorNoise,
-    azimuth_rad: f64,
-    rng: &mut StdRng,
-) -> Vec<Pose> {
     let n = frames.len();
     let mut noisy = frames.to_vec();
     if n == 0 || model.joints.len() != JOINT_COUNT {
         return noisy;
     }
-    let azimuth = azimuth_rad;
+    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
     let ray = Vector3::new(azimuth.cos(), azimuth.sin(), 0.0);
     let across = Vector3::new(-azimuth.sin(), azimuth.cos(), 0.0);
     let up = Vector3::z();

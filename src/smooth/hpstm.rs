@@ -36,7 +36,7 @@ use ort::value::TensorRef;
 
 use crate::filter::{
     BoneLengthPrior, FallbackConfig, FrameFusion, Fusion, LayoutCorrection, LayoutCorrectionConfig,
-    ModelFallback, NoiseStatistics, NoiseWiener, NoiseWienerConfig,
+    ModelFallback,
 };
 use crate::native::NativeError;
 use crate::skeleton::{JOINT_COUNT, Pose, nearest_with_bone_lengths};
@@ -157,10 +157,6 @@ pub struct HpstmConfig {
     /// frame more look-ahead; a stream's first and last frame pass as they are): what a model trained on such input
     /// expects, which its card says as `input_filter.median_frames` = 3. `None`: read it from the card.
     pub input_median: Option<bool>,
-    /// Fuse every fused pose with the empirical Wiener filter of the input under the `blazepose` estimator's noise
-    /// ([`NoiseWiener`]), first of the steps after the fusion: the card's `noise_wiener` where [`Step::FromCard`].
-    /// Needs a look-ahead of at least its half window; with less it is off.
-    pub noise_wiener: Step<NoiseWienerConfig>,
     /// Put the stream's own body layout back on every fused pose ([`LayoutCorrection`]), before the skeleton is
     /// imposed: the card's `layout_correction` where [`Step::FromCard`].
     pub layout_correction: Step<LayoutCorrectionConfig>,
@@ -217,7 +213,6 @@ impl Default for HpstmConfig {
             bone_prior_exponent: None,
             bone_prior_precision: None,
             input_median: None,
-            noise_wiener: Step::FromCard,
             layout_correction: Step::FromCard,
             fallback: Step::FromCard,
         }
@@ -262,11 +257,11 @@ const CARD_NUMBERS: [(&str, &str); 4] = [
 ];
 
 /// A section that switches a stream step on, and the numbers it needs whole.
-type CardStep = (&'static str, &'static [&'static str]);
+type CardStep = (&'static str, [&'static str; 4]);
 
 const LAYOUT_CORRECTION: CardStep = (
     "layout_correction",
-    &[
+    [
         "horizon_frames",
         "shrink_frames",
         "residual_clip_m",
@@ -274,23 +269,9 @@ const LAYOUT_CORRECTION: CardStep = (
     ],
 );
 
-const NOISE_WIENER: CardStep = (
-    "noise_wiener",
-    &[
-        "half_window_frames",
-        "horizon_frames",
-        "prior_frames",
-        "prior_speed_m",
-        "prior_accel_m",
-        "gate_onset",
-        "gate_full",
-        "local_frames",
-    ],
-);
-
 const CLASSICAL_FALLBACK: CardStep = (
     "classical_fallback",
-    &["reference_sigma_m", "onset", "full", "smoothing"],
+    ["reference_sigma_m", "onset", "full", "smoothing"],
 );
 
 /// A card value as the smoother can use a number: finite and non-negative.
@@ -343,7 +324,7 @@ impl ModelCard {
                 "`bone_prior.weighting` is {weighting}; the only weighting is \"length_precision\""
             )));
         }
-        for (section, keys) in [LAYOUT_CORRECTION, CLASSICAL_FALLBACK, NOISE_WIENER] {
+        for (section, keys) in [LAYOUT_CORRECTION, CLASSICAL_FALLBACK] {
             let settings = &card[section];
             if settings.is_null() {
                 continue;
@@ -373,13 +354,10 @@ impl ModelCard {
             .and_then(|card| usable_number(&card[section][key]))
     }
 
-    /// A step's numbers, in the order of its keys; none unless the card holds all of them.
-    fn step<const N: usize>(&self, (section, keys): CardStep) -> Option<[f64; N]> {
-        let numbers: Vec<f64> = keys
-            .iter()
-            .map(|key| self.number(section, key))
-            .collect::<Option<_>>()?;
-        numbers.try_into().ok()
+    /// A step's four numbers, in the order of its keys; none unless the card holds all of them.
+    fn step(&self, (section, keys): CardStep) -> Option<[f64; 4]> {
+        let [a, b, c, d] = keys.map(|key| self.number(section, key));
+        Some([a?, b?, c?, d?])
     }
 
     fn calibration(&self, key: &str) -> Option<f64> {
@@ -427,29 +405,6 @@ impl ModelCard {
             shrink_frames,
             residual_clip_m,
             correlation_frames,
-        })
-    }
-
-    fn noise_wiener(&self) -> Option<NoiseWienerConfig> {
-        let [
-            half_window_frames,
-            horizon_frames,
-            prior_frames,
-            prior_speed_m,
-            prior_accel_m,
-            gate_onset,
-            gate_full,
-            local_frames,
-        ] = self.step(NOISE_WIENER)?;
-        Some(NoiseWienerConfig {
-            half_window_frames: half_window_frames.round() as usize,
-            horizon_frames,
-            prior_frames,
-            prior_speed_m,
-            prior_accel_m,
-            gate_onset,
-            gate_full,
-            local_frames,
         })
     }
 
@@ -559,7 +514,6 @@ pub struct Hpstm {
     residuals: VecDeque<[Matrix3<f64>; JOINT_COUNT]>,
     /// The newest raw poses (at most two) the input median has not passed on yet.
     raw_tail: VecDeque<Pose>,
-    wiener: Option<NoiseWiener>,
     layout: Option<LayoutCorrection>,
     fallback: Option<ModelFallback>,
     /// The classical smoother the fallback compares with, fed the model's input, and its frames not yet emitted.
@@ -601,14 +555,6 @@ impl Hpstm {
         let layout_correction = config
             .layout_correction
             .resolve(|| card.layout_correction());
-        let wiener = config
-            .noise_wiener
-            .resolve(|| card.noise_wiener())
-            .filter(|step| config.lookahead_frames >= step.half_window_frames)
-            .and_then(|step| {
-                NoiseStatistics::blazepose(input_median, step.half_window_frames * 2)
-                    .map(|noise| NoiseWiener::new(step, noise, FULL_LOOKAHEAD + batch + 2))
-            });
         let reference = SavitzkyGolay::new(SavGolConfig::default());
         let fallback = config
             .fallback
@@ -623,7 +569,6 @@ impl Hpstm {
                 bone_prior_exponent: Some(bone_prior_exponent),
                 bone_prior_precision: Some(bone_prior_precision),
                 input_median: Some(input_median),
-                noise_wiener: wiener.as_ref().map_or(Step::Off, |w| Step::On(*w.config())),
                 layout_correction: layout_correction.map_or(Step::Off, Step::On),
                 fallback: fallback.map_or(Step::Off, Step::On),
                 ..config
@@ -642,7 +587,6 @@ impl Hpstm {
             bone_prior: BoneLengthPrior::default(),
             residuals: VecDeque::with_capacity(RESIDUAL_FRAMES + 1),
             raw_tail: VecDeque::with_capacity(3),
-            wiener,
             layout: layout_correction.map(LayoutCorrection::new),
             fallback: fallback.map(ModelFallback::new),
             reference,
@@ -884,10 +828,7 @@ impl Hpstm {
                 break;
             };
             let smoothed = match fusion.fused() {
-                Some((mut fused, mut covariance)) => {
-                    if let Some(wiener) = self.wiener.as_ref() {
-                        wiener.fuse(self.next_emit, &mut fused, &mut covariance);
-                    }
+                Some((fused, mut covariance)) => {
                     let fused = self.correct_fused(fused, &covariance);
                     let pose = match (self.config.constant_bones, self.bone_prior.mean()) {
                         (true, Some(lengths)) => {
@@ -957,12 +898,6 @@ impl Smoother for Hpstm {
         let mut steps = Vec::new();
         if self.input_median() {
             steps.push("input median 3".to_string());
-        }
-        if let Some(wiener) = self.wiener.as_ref() {
-            steps.push(format!(
-                "noise Wiener (blazepose, ±{} frames)",
-                wiener.config().half_window_frames
-            ));
         }
         if self.layout.is_some() {
             steps.push("layout correction".into());
@@ -1057,9 +992,6 @@ impl Hpstm {
             self.history.pop_front();
         }
         self.history.push_back(*pose);
-        if let Some(wiener) = self.wiener.as_mut() {
-            wiener.push(pose);
-        }
         if self.fallback.is_some() {
             self.reference.push(pose, &mut self.reference_out);
             self.reference_frames.extend(self.reference_out.drain(..));
@@ -1113,15 +1045,11 @@ impl Hpstm {
         }
         self.reference.reset();
         self.reference_frames.clear();
-        if let Some(wiener) = self.wiener.as_mut() {
-            wiener.clear();
-        }
     }
 }
 
 /// Per coordinate, the median of three poses.
-/// Per coordinate, the median of three poses (the input filter of [`HpstmConfig::input_median`]).
-pub(crate) fn median_of_three(a: &Pose, b: &Pose, c: &Pose) -> Pose {
+fn median_of_three(a: &Pose, b: &Pose, c: &Pose) -> Pose {
     std::array::from_fn(|joint| {
         Vector3::from_fn(|axis, _| {
             let (x, y, z) = (a[joint][axis], b[joint][axis], c[joint][axis]);
