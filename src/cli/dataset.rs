@@ -60,6 +60,7 @@ pub fn run(command: DatasetCommand) -> Result<()> {
                     let mut clips = if args.clips.is_empty() {
                         Vec::new()
                     } else {
+                        // The split argument is read only when no paths are given.
                         load_clips(&args.clips, Split::Test, None, true)?
                     };
                     if args.demo {
