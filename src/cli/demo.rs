@@ -45,8 +45,10 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         report.mpjpe_smoothed_mm
     );
     println!(
-        "  arm: {} commands, {} clipped ticks ({:.1}%), {} rejected (E22), {} reach violations (max {:.2} mm over {} checked moves)",
+        "  arm: {} commands ({} superseded by a newer target before they were sent; {} lines sent), {} clipped ticks ({:.1}%), {} rejected (E22), {} reach violations (max {:.2} mm over {} checked moves)",
         run.commands,
+        run.superseded,
+        run.lines_sent,
         run.clipped,
         run.clipped_share * 100.0,
         run.rejected_e22,

@@ -37,7 +37,8 @@ enum TwinCommand {
         /// Where to write the JSON report.
         #[arg(long)]
         json: PathBuf,
-        /// Exit non-zero on any violation (unreached target, E22 rejection, joint-limit contact).
+        /// Exit non-zero on any violation (unreached target, E21 or E22 rejection, a line the firmware does not know,
+        /// joint-limit contact).
         #[arg(long)]
         strict: bool,
         /// Time after each move's nominal end before its reach is judged, s.
@@ -149,8 +150,16 @@ fn replay_log(
     let text = serde_json::to_string_pretty(&report).context("cannot encode the report")?;
     std::fs::write(json, text + "\n")
         .with_context(|| format!("cannot write {}", json.display()))?;
+    // Refusals other than E22 are rare enough that the line names them only when there are some.
+    let mut refused = String::new();
+    if report.rejected_e21 > 0 {
+        refused += &format!(", {} bad parameters (E21)", report.rejected_e21);
+    }
+    if report.unknown_commands > 0 {
+        refused += &format!(", {} not firmware commands", report.unknown_commands);
+    }
     println!(
-        "{}: {} commands, {} accepted, {} rejected (E22), {} of {} checked moves missed their target (worst {:.3} mm), {:.0}x real time",
+        "{}: {} commands, {} accepted, {} rejected (E22){refused}, {} of {} checked moves missed their target (worst {:.3} mm), {:.0}x real time",
         file.display(),
         report.commands,
         report.accepted,
@@ -160,6 +169,14 @@ fn replay_log(
         report.max_reach_error_mm,
         report.sim_realtime_factor
     );
+    if report.commands > 0 && report.unknown_commands == report.commands {
+        bail!(
+            "{}: none of its {} line(s) is a command the firmware knows; is it a G-code log (`esfp run --log`, \
+             `esfp demo`)?",
+            file.display(),
+            report.commands
+        );
+    }
     let violations = report.violations();
     if strict && !violations.is_empty() {
         bail!(

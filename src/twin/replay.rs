@@ -211,7 +211,9 @@ pub struct ReplayReport {
 }
 
 impl ReplayReport {
-    /// The reasons `--strict` fails: unreached targets, rejected (clipped) targets, joint-limit contacts.
+    /// The reasons `--strict` fails: unreached targets, rejected (clipped) targets, lines the firmware refused or did
+    /// not know (a stream ESFP writes has none, so either means the log is not what the arm should get), joint-limit
+    /// contacts.
     pub fn violations(&self) -> Vec<String> {
         let mut found = Vec::new();
         if self.reach_violations > 0 {
@@ -224,6 +226,18 @@ impl ReplayReport {
             found.push(format!(
                 "{} command(s) rejected as unreachable (E22)",
                 self.rejected_e22
+            ));
+        }
+        if self.rejected_e21 > 0 {
+            found.push(format!(
+                "{} command(s) rejected for bad parameters (E21)",
+                self.rejected_e21
+            ));
+        }
+        if self.unknown_commands > 0 {
+            found.push(format!(
+                "{} line(s) the firmware does not know as a command",
+                self.unknown_commands
             ));
         }
         if self.joint_limit_contacts > 0 {

@@ -197,6 +197,37 @@ fn cli_replay_writes_the_report_and_strict_fails_on_a_violation() {
         stderr.contains("malformed.gcode:2:") && !stderr.contains("panicked"),
         "{stderr}"
     );
+
+    // A file that holds no firmware command at all is the wrong file, not an empty replay; with --strict a line the
+    // firmware does not know fails the check even beside good moves.
+    let not_gcode = folder.path().join("notes.gcode");
+    std::fs::write(&not_gcode, "HIERARCHY\nROOT Hips\n").unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
+        .args(["twin", "replay"])
+        .arg(&not_gcode)
+        .arg("--json")
+        .arg(folder.path().join("notes.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(stderr.contains("none of its 2 line(s)"), "{stderr}");
+
+    let mixed = folder.path().join("mixed.gcode");
+    std::fs::write(&mixed, "G0 X200 Y0 Z150 F5000\nM9999\n").unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
+        .args(["twin", "replay"])
+        .arg(&mixed)
+        .arg("--json")
+        .arg(folder.path().join("mixed.json"))
+        .arg("--strict")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(stdout.contains("1 not firmware commands"), "{stdout}");
+    assert!(stderr.contains("does not know as a command"), "{stderr}");
 }
 
 #[test]
