@@ -1,9 +1,9 @@
 //! `esfp estimate`: frames (video file, image folder or camera) → a joint file and a run summary.
 //!
-//! Exit codes: 0 when every frame was processed (frames without a person are written as explicit no-pose frames,
-//! so a video with nobody in it succeeds with `frames_with_pose: 0`); 1 when the input cannot be used (not a
-//! video, missing file, empty folder, no camera support, models missing) or an output cannot be written;
-//! 2 for command-line usage errors (clap). A truncated video yields the frames that could be decoded and a warning.
+//! Exit codes as in `docs/exit-codes.md`: 0 when every frame was processed and at least one held a person (frames
+//! without one are written as explicit no-pose frames); 3 (input) also when no frame held a person, after the joint
+//! file and the summary were written in full. A truncated video yields the frames that could be decoded and a
+//! warning.
 
 use std::path::PathBuf;
 
@@ -169,5 +169,18 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         super::exit::write_atomically(path, &format!("{text}\n"))?;
     }
     println!("{text}");
+    if summary.frames_with_pose == 0 {
+        // The joint file is complete and honest (every frame a no-pose entry), but a run that found nobody is not
+        // what the user asked for: say so with the input's exit code.
+        return Err(super::exit::Classified::new(
+            super::exit::Exit::Input,
+            format!(
+                "no person was found in any of the {} frames of {source_name} ({} holds them as no-pose frames)",
+                summary.frames,
+                args.out.display()
+            ),
+        )
+        .into());
+    }
     Ok(())
 }

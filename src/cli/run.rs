@@ -315,12 +315,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             report.map_or(String::new(), |r| format!(", report {}", r.display()))
         );
     }
-    if summary.frames_with_pose == 0 {
-        tracing::warn!(
-            "no person was found in any of the {} frames: the arm only went home and back",
-            summary.frames
-        );
-    }
     tracing::info!(
         "{} frames ({} with a pose, {} dropped), {:.1} frames/s, latency p50 {:.1} / p95 {:.1} / max {:.1} ms \
          ({} clock, look-ahead {:.0} ms); {} commands ({} while the source was live), {} lines sent, {} clipped \
@@ -380,6 +374,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     use super::exit::{Classified, Exit, session_exit};
     let class = outcome.error.as_ref().map_or(Exit::Failure, session_exit);
     match &summary.end {
+        // Nobody in the whole input is the user's mistake (the wrong video, the camera pointing elsewhere), not a
+        // run to report as done; it was still safe, so the summary and the log above are complete.
+        EndReason::Finished if summary.frames_with_pose == 0 => Err(Classified::new(
+            Exit::Input,
+            format!(
+                "no person was found in any of the {} frames of {}: the arm only went home and back",
+                summary.frames,
+                input.describe()
+            ),
+        )
+        .into()),
         EndReason::Finished => Ok(()),
         EndReason::Interrupted => Err(Classified::new(
             Exit::Interrupted,

@@ -204,7 +204,9 @@ fn frames_with_no_person_move_nothing_but_home_and_say_so() {
         &["run", "--joints", "nobody.json", "--json", "summary.json"],
         dir.path(),
     );
-    assert_eq!(code, 0);
+    assert_eq!(code, 3, "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(dir.path().join("summary.json").is_file());
     assert!(stderr.contains("(0 with a pose, 0 dropped)"), "{stderr}");
     assert!(stderr.contains("; 0 commands"), "{stderr}");
     assert!(

@@ -103,7 +103,12 @@ fn frames_with_no_person_are_written_as_no_pose() {
         ],
         dir.path(),
     );
-    assert_eq!(code, 0, "{stderr}");
+    // The file is written in full, and the run that found nobody says so with the input's exit code.
+    assert_eq!(code, 3, "{stderr}");
+    assert!(
+        stderr.contains("no person was found in any of the 3 frames"),
+        "{stderr}"
+    );
     let file = esfp::estimate::joints_file::read(dir.path().join("nobody.json")).unwrap();
     assert_eq!(file.frames.len(), 3);
     assert!(file.frames.iter().all(|f| f.pose.is_none()));

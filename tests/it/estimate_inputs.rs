@@ -190,7 +190,12 @@ fn a_video_without_a_person_gives_explicit_no_pose_frames() {
         path_str(&summary),
         "--quiet",
     ]);
-    assert_eq!(output.status.code(), Some(0), "{}", text(&output));
+    assert_eq!(output.status.code(), Some(3), "{}", text(&output));
+    assert!(
+        text(&output).contains("no person was found"),
+        "{}",
+        text(&output)
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(summary["frames"], 10, "{summary}");

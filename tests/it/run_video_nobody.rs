@@ -1,5 +1,5 @@
 //! `esfp run --video` on a video with nobody in it (an FFmpeg test pattern): no motion beyond going home, and it
-//! says so.
+//! says so with the input's exit code.
 
 use std::process::Command;
 
@@ -41,7 +41,8 @@ fn a_video_without_a_person_only_goes_home() {
         crate::util::skip(&format!("the BlazePose models are not installed: {stderr}"));
         return;
     }
-    assert!(output.status.success(), "{stderr}");
+    // Nobody in the whole video is the user's mistake: a non-zero exit naming it, after a run that stayed safe.
+    assert_eq!(output.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("no person was found"), "{stderr}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
