@@ -4,7 +4,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
 use esfp::config::Config;
 use esfp::metrics::throughput::{BenchRequest, bench_video};
@@ -33,6 +32,7 @@ pub struct BenchArgs {
 /// Runs `esfp bench`.
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     crate::cli::run::init_tracing(0);
+    super::exit::check_writable(&args.json)?;
     let config = Config::load(args.config.as_deref())?;
     let request = BenchRequest {
         video: args.video.clone(),
@@ -54,8 +54,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     install_interrupt_handler();
     let report = bench_video(&request, &config, interrupted())?;
     let text = serde_json::to_string_pretty(&report)?;
-    std::fs::write(&args.json, format!("{text}\n"))
-        .with_context(|| format!("cannot write {}", args.json.display()))?;
+    super::exit::write_atomically(&args.json, &format!("{text}\n"))?;
     for (label, s) in [
         ("candidate", &report.candidate),
         ("baseline", &report.baseline),

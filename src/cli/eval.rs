@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 
 use esfp::metrics::benchmark::{self, BenchmarkRequest};
@@ -83,12 +83,17 @@ impl EvalArgs {
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {
-    esfp::files::write_atomically(path, text.as_bytes())
-        .with_context(|| format!("cannot write {}", path.display()))
+    super::exit::write_atomically(path, text)
 }
 
 /// Runs `esfp eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
+    for path in std::iter::once(&args.json)
+        .chain(&args.markdown)
+        .chain(&args.plot)
+    {
+        super::exit::check_writable(path)?;
+    }
     if let Some(method) = &args.tune {
         return tune(args, method);
     }

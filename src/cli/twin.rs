@@ -123,7 +123,7 @@ fn export(out: &Path, scene: bool, urdf: &Path, effector: EndEffector) -> Result
     } else {
         model::arm_mjcf(urdf, effector)?
     };
-    std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))?;
+    super::exit::write_atomically(out, &text)?;
     println!(
         "wrote {} ({})",
         out.display(),
@@ -148,8 +148,7 @@ fn replay_log(
     let twin = Twin::arm(urdf, effector)?;
     let report = replay::replay(&lines, twin, settings);
     let text = serde_json::to_string_pretty(&report).context("cannot encode the report")?;
-    std::fs::write(json, text + "\n")
-        .with_context(|| format!("cannot write {}", json.display()))?;
+    super::exit::write_atomically(json, &(text + "\n"))?;
     // Refusals other than E22 are rare enough that the line names them only when there are some.
     let mut refused = String::new();
     if report.rejected_e21 > 0 {

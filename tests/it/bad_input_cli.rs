@@ -308,6 +308,42 @@ fn unwritable_outputs_are_named_and_leave_no_partial_file() {
     );
     // The command log of the run itself is complete (renamed into place), and nothing half-written is left.
     assert!(dir.path().join("run.gcode").exists());
+    // An evaluation checks every output before it computes: a bad second output leaves no first one behind.
+    let (code, stderr) = esfp(
+        &[
+            "eval",
+            "--joints",
+            "demo.json",
+            "--methods",
+            "savgol",
+            "--json",
+            "eval.json",
+            "--markdown",
+            "/proc/esfp-eval.md",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, OUTPUT);
+    assert!(
+        error_line(&stderr).contains("/proc/esfp-eval.md"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("eval.json").exists());
+    let (code, stderr) = esfp(
+        &[
+            "twin",
+            "replay",
+            "run.gcode",
+            "--json",
+            "/proc/esfp-replay.json",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, OUTPUT);
+    assert!(
+        error_line(&stderr).contains("/proc/esfp-replay.json"),
+        "{stderr}"
+    );
     crate::util::no_partial_files(dir.path());
 }
 
