@@ -197,12 +197,17 @@ pub fn load_bvh(path: &Path) -> Result<Clip, MotionError> {
 
 /// Converts a parsed BVH to an SMPL-24 clip in the body frame at [`TARGET_FPS`].
 pub fn clip_from_bvh(bvh: &bvh::Bvh) -> Result<Clip, MotionError> {
-    let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
+    // A namespace (`take1:Hips`, as Maya and MotionBuilder export) does not change the rig underneath.
+    let names: Vec<&str> = bvh
+        .joints
+        .iter()
+        .map(|j| j.name.rsplit(':').next().unwrap_or(&j.name))
+        .collect();
     // The rigs of the shared data keep their tables (their in-between joints are chosen so every SMPL bone keeps
     // its length); any other humanoid goes through the alias-and-hierarchy map.
     let (sources, scale, z_up) = match Rig::detect(&names) {
         Some(rig) => (
-            rigs::resolve(rig, |name| bvh.joint(name), &bvh.path)?,
+            rigs::resolve(rig, |name| names.iter().position(|n| *n == name), &bvh.path)?,
             rig.metres_per_unit(),
             false,
         ),

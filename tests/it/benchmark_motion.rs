@@ -160,6 +160,42 @@ fn other_rigs_load_at_30_fps_with_rigid_bones() {
 }
 
 #[test]
+fn a_namespaced_crlf_tab_indented_copy_loads_as_the_same_clip() {
+    let raw = Path::new(DATA).join("mocap/cmu/cmu_01_01_raw31.bvh");
+    if !raw.is_file() {
+        crate::util::skip(&format!("{} is missing", raw.display()));
+        return;
+    }
+    let text = std::fs::read_to_string(&raw).unwrap();
+    // How other tools write the same file: a namespace on every joint, Windows line ends, tabs.
+    let copy: String = text
+        .lines()
+        .map(|line| {
+            let indent = line.len() - line.trim_start().len();
+            let line = line.trim_start();
+            let line = match line.split_once(' ') {
+                Some((keyword @ ("ROOT" | "JOINT"), name)) => format!("{keyword} take1:{name}"),
+                _ => line.to_string(),
+            };
+            format!("{}{line}\r\n", "\t".repeat(indent / 2))
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("copy.bvh");
+    std::fs::write(&path, copy).unwrap();
+    let original = motion::load_bvh(&raw).unwrap();
+    let loaded = motion::load_bvh(&path).unwrap();
+    assert_eq!(loaded.frames.len(), original.frames.len());
+    let worst = loaded
+        .frames
+        .iter()
+        .zip(&original.frames)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(p, q)| (p - q).norm()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "the copy differs by {worst} m");
+}
+
+#[test]
 fn malformed_bvh_is_an_error_naming_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("broken.bvh");
