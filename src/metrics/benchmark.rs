@@ -34,6 +34,17 @@ pub enum BenchmarkError {
     /// The clips (after `max_frames`) hold no frame.
     #[error("no frames to evaluate")]
     NoFrames,
+    /// No clip (or stretch of frames with a pose) is long enough for every measure to be defined.
+    #[error(
+        "too short to evaluate: the longest clip, or stretch of frames with a pose, has {longest} frame(s) (motion \
+         files are resampled to 30 fps); the acceleration and jerk need at least {needed} in a row"
+    )]
+    TooShort {
+        /// Frames of the longest clip or stretch.
+        longest: usize,
+        /// [`MIN_CLIP_FRAMES`].
+        needed: usize,
+    },
     /// A smoother broke its contract: not one output per input, in order.
     #[error(
         "method `{method}` returned {returned} frames for the {expected} of clip {clip}, or out of order"
@@ -72,6 +83,9 @@ pub enum BenchmarkError {
     #[error("an evaluation thread panicked")]
     ThreadPanicked,
 }
+
+/// The fewest consecutive frames for which every measure of a report is defined: the jerk is a third difference.
+pub const MIN_CLIP_FRAMES: usize = 4;
 
 /// One method's row of the report.
 #[derive(Serialize, Clone, Debug)]
@@ -487,6 +501,13 @@ pub fn run_benchmark(request: &BenchmarkRequest) -> Result<BenchmarkReport, Benc
     if frames == 0 {
         return Err(BenchmarkError::NoFrames);
     }
+    let longest = clips.iter().map(|c| c.frames.len()).max().unwrap_or(0);
+    if longest < MIN_CLIP_FRAMES {
+        return Err(BenchmarkError::TooShort {
+            longest,
+            needed: MIN_CLIP_FRAMES,
+        });
+    }
     let threads = thread_count(request.threads);
     let methods = evaluate(
         &clips,
@@ -807,6 +828,13 @@ pub fn evaluate_joints(
             frames_with_pose: with_pose,
             stretches: count,
             methods: Vec::new(),
+        });
+    }
+    let longest = stretches.iter().map(|s| s.frames.len()).max().unwrap_or(0);
+    if longest < MIN_CLIP_FRAMES {
+        return Err(BenchmarkError::TooShort {
+            longest,
+            needed: MIN_CLIP_FRAMES,
         });
     }
     let threads = thread_count(threads);
