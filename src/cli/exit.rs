@@ -154,6 +154,14 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
                 _ => Exit::Input,
             };
         }
+        if let Some(soak) = cause.downcast_ref::<esfp::arm::soak::SoakError>() {
+            use esfp::arm::soak::SoakError as S;
+            return match soak {
+                S::Setting { .. } | S::Retarget(_) | S::Clip { .. } => Exit::Input,
+                S::Session(session) => session_exit(session),
+                _ => Exit::Failure,
+            };
+        }
         if let Some(twin) = cause.downcast_ref::<esfp::twin::TwinError>() {
             return match twin {
                 esfp::twin::TwinError::Read { .. }

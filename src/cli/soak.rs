@@ -26,6 +26,10 @@ pub struct SoakArgs {
 }
 
 pub fn run(args: SoakArgs) -> anyhow::Result<()> {
+    // A soak runs for half an hour: an unwritable report is found now, not at the end.
+    if let Some(path) = &args.json {
+        super::exit::check_writable(path)?;
+    }
     let report = soak(&SoakSettings {
         minutes: args.minutes,
         rate: args.rate,

@@ -95,11 +95,21 @@ pub fn run(args: TwinArgs) -> Result<()> {
             settle_s,
             tolerance_mm,
         } => {
+            use super::exit::{Classified, Exit};
+            // Settings out of range are the input's exit code, as `esfp run --rate 0` is.
             if !(settle_s >= 0.0 && settle_s.is_finite()) {
-                bail!("--settle-s must be a non-negative number of seconds, got {settle_s}");
+                return Err(Classified::new(
+                    Exit::Input,
+                    format!("--settle-s must be a non-negative number of seconds, got {settle_s}"),
+                )
+                .into());
             }
             if !(tolerance_mm > 0.0 && tolerance_mm.is_finite()) {
-                bail!("--tolerance-mm must be a positive number of mm, got {tolerance_mm}");
+                return Err(Classified::new(
+                    Exit::Input,
+                    format!("--tolerance-mm must be a positive number of mm, got {tolerance_mm}"),
+                )
+                .into());
             }
             let settings = replay::ReplaySettings {
                 settle_s,

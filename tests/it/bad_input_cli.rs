@@ -348,6 +348,35 @@ fn unwritable_outputs_are_named_and_leave_no_partial_file() {
 }
 
 #[test]
+fn option_values_out_of_range_are_input_errors_and_a_soak_checks_its_report_first() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [
+        &["soak", "--minutes", "0"][..],
+        &["soak", "--rate", "0", "--minutes", "0.1"],
+        &[
+            "twin",
+            "replay",
+            "x.gcode",
+            "--json",
+            "x.json",
+            "--tolerance-mm",
+            "0",
+        ],
+    ] {
+        let (code, stderr) = esfp(args, dir.path());
+        assert_eq!(code, 3, "{args:?}: {stderr}");
+        assert!(error_line(&stderr).contains("must be a"), "{stderr}");
+    }
+    // Half an hour of soak would otherwise end in a report that cannot be written.
+    let (code, stderr) = esfp(&["soak", "--json", "/proc/esfp-soak.json"], dir.path());
+    assert_eq!(code, OUTPUT);
+    assert!(
+        error_line(&stderr).contains("/proc/esfp-soak.json"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn a_missing_serial_port_is_named() {
     let dir = tempfile::tempdir().unwrap();
     demo_joints(&dir.path().join("demo.json"), 0.5, true);
