@@ -39,7 +39,7 @@ pub struct ExportArgs {
     #[arg(long)]
     mirror: bool,
     /// Use only the first N clips of the split (for quick runs).
-    #[arg(long, requires = "split")]
+    #[arg(long, requires = "split", value_parser = crate::cli::count::<usize>)]
     max_clips: Option<usize>,
 }
 

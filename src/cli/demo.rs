@@ -19,7 +19,7 @@ pub struct DemoArgs {
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Only the first N frames of the motion.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = crate::cli::count::<usize>)]
     pub frames: Option<usize>,
     /// No rerun recording (by default `demo.rrd` and its report folder are written next to the log).
     #[arg(long)]

@@ -56,7 +56,7 @@ pub struct EstimateArgs {
     #[arg(long, default_value_t = 30.0)]
     pub images_fps: f64,
     /// Stop after this many frames (cameras run until interrupted otherwise).
-    #[arg(long)]
+    #[arg(long, value_name = "N", value_parser = crate::cli::count::<u64>)]
     pub max_frames: Option<u64>,
     /// No progress bar.
     #[arg(long)]

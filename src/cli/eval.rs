@@ -54,7 +54,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "DIR")]
     report: Option<PathBuf>,
     /// Use at most N frames in total (clips in order, the last one cut).
-    #[arg(long)]
+    #[arg(long, value_name = "N", value_parser = crate::cli::count::<usize>)]
     max_frames: Option<usize>,
     /// Seed of the noise draw and of randomised methods.
     #[arg(long, default_value_t = 0)]

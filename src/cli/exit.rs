@@ -154,6 +154,18 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
                 _ => Exit::Input,
             };
         }
+        if let Some(demo) = cause.downcast_ref::<esfp::demo::DemoError>() {
+            use esfp::demo::DemoError as D;
+            match demo {
+                D::Write { .. } | D::Record(_) => return Exit::Output,
+                // A name the configuration got wrong; a learned model that cannot load is the environment's.
+                D::NoiseProfile(_)
+                | D::Smoother(esfp::smooth::SmoothError::UnknownMethod { .. }) => {
+                    return Exit::Input;
+                }
+                _ => {}
+            }
+        }
         if let Some(soak) = cause.downcast_ref::<esfp::arm::soak::SoakError>() {
             use esfp::arm::soak::SoakError as S;
             return match soak {

@@ -26,7 +26,7 @@ pub struct PacingArgs {
     #[arg(long)]
     pub realtime: bool,
     /// Stop after this many frames (a camera runs until Ctrl-C otherwise).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = crate::cli::count::<u64>)]
     pub max_frames: Option<u64>,
     /// No live status line, fewer messages.
     #[arg(long)]

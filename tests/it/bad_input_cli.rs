@@ -348,7 +348,7 @@ fn unwritable_outputs_are_named_and_leave_no_partial_file() {
 }
 
 #[test]
-fn option_values_out_of_range_are_input_errors_and_a_soak_checks_its_report_first() {
+fn option_values_out_of_range_are_refused_before_anything_runs() {
     let dir = tempfile::tempdir().unwrap();
     for args in [
         &["soak", "--minutes", "0"][..],
@@ -367,6 +367,28 @@ fn option_values_out_of_range_are_input_errors_and_a_soak_checks_its_report_firs
         assert_eq!(code, 3, "{args:?}: {stderr}");
         assert!(error_line(&stderr).contains("must be a"), "{stderr}");
     }
+    // A count of 0 frames would only make an empty run that looks like a result: a usage error.
+    for args in [
+        &["demo", "--frames", "0"][..],
+        &["run", "--joints", "x.json", "--max-frames", "0"],
+        &["eval", "--json", "x.json", "--max-frames", "0"],
+    ] {
+        let (code, stderr) = esfp(args, dir.path());
+        assert_eq!(code, 2, "{args:?}: {stderr}");
+        assert!(stderr.contains("at least 1"), "{stderr}");
+    }
+    let (code, stderr) = esfp(
+        &[
+            "demo",
+            "--frames",
+            "5",
+            "--no-record",
+            "--out",
+            "/proc/esfp-demo",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, OUTPUT, "{stderr}");
     // Half an hour of soak would otherwise end in a report that cannot be written.
     let (code, stderr) = esfp(&["soak", "--json", "/proc/esfp-soak.json"], dir.path());
     assert_eq!(code, OUTPUT);
