@@ -372,7 +372,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         tracing::warn!("stop: {problem}");
     }
     use super::exit::{Classified, Exit, session_exit};
-    let class = outcome.error.as_ref().map_or(Exit::Failure, session_exit);
+    let class = match (&outcome.error, &summary.source_failure) {
+        (Some(error), _) => session_exit(error),
+        // A source that failed mid-run: an unplugged camera is the device's, a damaged file the input's.
+        (None, Some(_)) if matches!(input, RunInput::Camera(_)) => Exit::Device,
+        (None, Some(_)) => Exit::Input,
+        (None, None) => Exit::Failure,
+    };
     match &summary.end {
         // Nobody in the whole input is the user's mistake (the wrong video, the camera pointing elsewhere), not a
         // run to report as done; it was still safe, so the summary and the log above are complete.

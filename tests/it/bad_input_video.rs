@@ -117,6 +117,34 @@ fn frames_with_no_person_are_written_as_no_pose() {
     assert_eq!(summary["frames_with_pose"], 0);
 }
 
+#[test]
+fn a_damaged_image_mid_run_ends_it_with_the_input_exit_code_after_the_safe_stop() {
+    if !ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let images = dir.path().join("frames");
+    std::fs::create_dir(&images).unwrap();
+    image::RgbImage::from_pixel(320, 240, image::Rgb([90, 90, 90]))
+        .save(images.join("000.png"))
+        .unwrap();
+    std::fs::write(images.join("001.png"), "not a picture").unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
+        .args(["run", "--images", "frames", "--log", "run.gcode", "--quiet"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("001.png") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    // The safe stop ran: the log ends with the way home.
+    let log = std::fs::read_to_string(dir.path().join("run.gcode")).unwrap();
+    assert!(log.contains("M2000"), "{log}");
+}
+
 /// Mean x (pixels) of a pose's image joints.
 fn mean_x_px(pose: &esfp::estimate::PoseEstimate) -> f64 {
     let joints = pose
