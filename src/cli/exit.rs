@@ -128,6 +128,10 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
         if let Some(marked) = cause.downcast_ref::<Classified>() {
             return marked.exit;
         }
+        // A camera that is missing or fails is a device, as `esfp run --camera` reports it.
+        if let Some(esfp::estimate::source::SourceError::Camera { .. }) = cause.downcast_ref() {
+            return Exit::Device;
+        }
         if let Some(session) = cause.downcast_ref::<SessionError>() {
             return session_exit(session);
         }

@@ -105,7 +105,9 @@ fn a_camera_without_camera_support_or_device_is_refused() {
     ]);
     // Without the feature: "built without camera support"; with it, no /dev/video7 here: "camera 7: ...".
     let all = text(&output);
-    assert_eq!(output.status.code(), Some(3), "{all}");
+    // A missing device is the device's exit code (as for `esfp run`), a build without cameras the input's.
+    let expected = if all.contains("/dev/video7") { 5 } else { 3 };
+    assert_eq!(output.status.code(), Some(expected), "{all}");
     assert!(all.contains("camera"), "{all}");
     assert!(!all.contains("panicked"), "{all}");
 }
