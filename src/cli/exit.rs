@@ -185,7 +185,10 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
                 | esfp::twin::TwinError::MissingJoint { .. }
                 | esfp::twin::TwinError::MissingLink { .. }
                 | esfp::twin::TwinError::BadJoint { .. }
-                | esfp::twin::TwinError::GeometryMismatch { .. } => Exit::Input,
+                | esfp::twin::TwinError::GeometryMismatch { .. }
+                | esfp::twin::TwinError::UnknownPose { .. }
+                | esfp::twin::TwinError::RenderSize { .. } => Exit::Input,
+                esfp::twin::TwinError::Output { .. } => Exit::Output,
                 _ => Exit::Failure,
             };
         }

@@ -179,12 +179,16 @@ fn replay_log(
         report.sim_realtime_factor
     );
     if report.commands > 0 && report.unknown_commands == report.commands {
-        bail!(
-            "{}: none of its {} line(s) is a command the firmware knows; is it a G-code log (`esfp run --log`, \
-             `esfp demo`)?",
-            file.display(),
-            report.commands
-        );
+        return Err(super::exit::Classified::new(
+            super::exit::Exit::Input,
+            format!(
+                "{}: none of its {} line(s) is a command the firmware knows; is it a G-code log (`esfp run --log`, \
+                 `esfp demo`)?",
+                file.display(),
+                report.commands
+            ),
+        )
+        .into());
     }
     let violations = report.violations();
     if strict && !violations.is_empty() {

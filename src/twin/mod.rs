@@ -110,6 +110,37 @@ pub enum TwinError {
         /// What failed, in words.
         message: String,
     },
+    /// A pose to render that [`poses`] does not name.
+    #[error("unknown pose `{name}`; known poses: {known}")]
+    UnknownPose {
+        /// The name as given.
+        name: String,
+        /// The known names, comma-separated.
+        known: String,
+    },
+    /// A picture size outside what the scene's offscreen buffer holds.
+    #[error(
+        "width and height must be between 16x16 and {max_width}x{max_height} pixels (the scene's offscreen buffer), \
+         got {width}x{height}"
+    )]
+    RenderSize {
+        /// Width asked for, px.
+        width: u32,
+        /// Height asked for, px.
+        height: u32,
+        /// Largest width, px.
+        max_width: u32,
+        /// Largest height, px.
+        max_height: u32,
+    },
+    /// The folder for the pictures could not be made.
+    #[error("cannot create {}: {source}", path.display())]
+    Output {
+        /// The folder.
+        path: PathBuf,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
     /// The compiled model lacks an element the twin looks up by name, or its home keyframe is unusable.
     #[error("the compiled model has no {kind} named `{name}`")]
     MissingElement {

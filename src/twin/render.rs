@@ -74,11 +74,9 @@ pub fn render_poses(
     };
     let mut chosen = Vec::new();
     for name in names {
-        let (target_mm, wrist_deg) = poses::find(name).ok_or_else(|| {
-            fail(format!(
-                "unknown pose `{name}`; known poses: {}, all",
-                poses::names().join(", ")
-            ))
+        let (target_mm, wrist_deg) = poses::find(name).ok_or_else(|| TwinError::UnknownPose {
+            name: name.to_string(),
+            known: format!("{}, all", poses::names().join(", ")),
         })?;
         chosen.push((name, target_mm, wrist_deg));
     }
@@ -90,13 +88,17 @@ pub fn render_poses(
         global.offheight.max(16) as u32,
     );
     if !(16..=max_width).contains(&width) || !(16..=max_height).contains(&height) {
-        return Err(fail(format!(
-            "width and height must be between 16x16 and {max_width}x{max_height} pixels (the scene's offscreen \
-             buffer), got {width}x{height}"
-        )));
+        return Err(TwinError::RenderSize {
+            width,
+            height,
+            max_width,
+            max_height,
+        });
     }
-    std::fs::create_dir_all(out)
-        .map_err(|e| fail(format!("cannot create {}: {e}", out.display())))?;
+    std::fs::create_dir_all(out).map_err(|source| TwinError::Output {
+        path: out.to_path_buf(),
+        source,
+    })?;
     let kinematics = Kinematics::new(effector);
     let mut writer = FrameWriter::new(&twin, width, height)?;
     let mut written = Vec::new();

@@ -210,7 +210,7 @@ fn cli_replay_writes_the_report_and_strict_fails_on_a_violation() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(!output.status.success());
+    assert_eq!(output.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("none of its 2 line(s)"), "{stderr}");
 
     let mixed = folder.path().join("mixed.gcode");

@@ -61,7 +61,7 @@ fn render_refuses_an_unknown_pose_without_panicking() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(!output.status.success());
+    assert_eq!(output.status.code(), Some(3), "{stderr}");
     assert!(
         stderr.contains("unknown pose `cartwheel`") && !stderr.contains("panicked"),
         "{stderr}"
