@@ -10,15 +10,28 @@ use std::path::Path;
 /// # Errors
 /// The folder is missing or not writable, or the disk is full; nothing is left behind.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let folder = match path.parent() {
-        Some(parent) if !parent.as_os_str().is_empty() => parent,
-        _ => Path::new("."),
-    };
-    let mut temporary = tempfile::NamedTempFile::new_in(folder)?;
+    let mut temporary = tempfile::NamedTempFile::new_in(folder_of(path))?;
     temporary.write_all(bytes)?;
     temporary.as_file().sync_all()?;
     temporary.persist(path).map_err(|e| e.error)?;
     Ok(())
+}
+
+/// Fails when [`write_atomically`] could not start writing `path` (its folder is missing or not writable), so that
+/// a command that computes for minutes finds out before it starts. Nothing is left behind.
+///
+/// # Errors
+/// The folder is missing or not writable.
+pub fn check_writable(path: &Path) -> std::io::Result<()> {
+    tempfile::NamedTempFile::new_in(folder_of(path)).map(drop)
+}
+
+/// The folder a temporary file for `path` goes in: its parent, or the current folder for a bare file name.
+fn folder_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() => parent,
+        _ => Path::new("."),
+    }
 }
 
 #[cfg(test)]

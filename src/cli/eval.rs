@@ -1,7 +1,7 @@
 //! `esfp eval`: the smoothing benchmark of [`esfp::metrics::benchmark`] — every requested method on the same clips
 //! with the same noise draw, in one run — then its JSON report, markdown table and PNG chart written and printed.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
@@ -82,10 +82,6 @@ impl EvalArgs {
     }
 }
 
-fn write(path: &Path, text: &str) -> Result<()> {
-    super::exit::write_atomically(path, text)
-}
-
 /// Runs `esfp eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
     for path in std::iter::once(&args.json)
@@ -100,20 +96,20 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if !args.joints.is_empty() {
         let report =
             benchmark::evaluate_joints(&args.joints, &args.methods, args.seed, args.threads, true)?;
-        write(&args.json, &serde_json::to_string_pretty(&report)?)?;
+        super::exit::write_atomically(&args.json, &serde_json::to_string_pretty(&report)?)?;
         let table = report.markdown();
         print!("{table}");
         if let Some(path) = &args.markdown {
-            write(path, &table)?;
+            super::exit::write_atomically(path, &table)?;
         }
         return Ok(());
     }
     let report = benchmark::run_benchmark(&args.request())?;
-    write(&args.json, &serde_json::to_string_pretty(&report)?)?;
+    super::exit::write_atomically(&args.json, &serde_json::to_string_pretty(&report)?)?;
     let table = report.markdown();
     print!("{table}");
     if let Some(path) = &args.markdown {
-        write(path, &table)?;
+        super::exit::write_atomically(path, &table)?;
     }
     if let Some(path) = &args.plot {
         chart::draw(&report.methods, &report.chart_title(), path)?;

@@ -219,17 +219,10 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
     Exit::Failure
 }
 
-/// Fails now, naming `path`, when its folder cannot take a new file, so that a command that computes for minutes
-/// does not find out only at the end. Nothing is left behind.
+/// [`esfp::files::check_writable`]; a failure names the output path.
 pub fn check_writable(path: &Path) -> anyhow::Result<()> {
     use anyhow::Context;
-    let folder = match path.parent() {
-        Some(parent) if !parent.as_os_str().is_empty() => parent,
-        _ => Path::new("."),
-    };
-    tempfile::NamedTempFile::new_in(folder)
-        .map(drop)
-        .with_context(|| OutputPath(path.to_path_buf()))
+    esfp::files::check_writable(path).with_context(|| OutputPath(path.to_path_buf()))
 }
 
 /// Writes `text` atomically ([`esfp::files::write_atomically`]); a failure names the output path.

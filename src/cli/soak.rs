@@ -1,7 +1,7 @@
 //! `esfp soak [--minutes N] [--json OUT]`: [`esfp::arm::soak::soak`], then the report printed and written.
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::Args;
 use esfp::arm::soak::{SoakSettings, soak};
 
@@ -38,8 +38,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<()> {
     })?;
     let text = serde_json::to_string_pretty(&report)?;
     if let Some(path) = &args.json {
-        esfp::files::write_atomically(path, format!("{text}\n").as_bytes())
-            .with_context(|| super::exit::OutputPath(path.clone()))?;
+        super::exit::write_atomically(path, &format!("{text}\n"))?;
     }
     println!("{text}");
     if !report.passed {

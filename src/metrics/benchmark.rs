@@ -87,6 +87,18 @@ pub enum BenchmarkError {
 /// The fewest consecutive frames for which every measure of a report is defined: the jerk is a third difference.
 pub const MIN_CLIP_FRAMES: usize = 4;
 
+/// [`BenchmarkError::TooShort`] unless the longest of `lengths` (frames) reaches [`MIN_CLIP_FRAMES`].
+fn long_enough(lengths: impl Iterator<Item = usize>) -> Result<(), BenchmarkError> {
+    let longest = lengths.max().unwrap_or(0);
+    if longest < MIN_CLIP_FRAMES {
+        return Err(BenchmarkError::TooShort {
+            longest,
+            needed: MIN_CLIP_FRAMES,
+        });
+    }
+    Ok(())
+}
+
 /// One method's row of the report.
 #[derive(Serialize, Clone, Debug)]
 pub struct MethodReport {
@@ -501,13 +513,7 @@ pub fn run_benchmark(request: &BenchmarkRequest) -> Result<BenchmarkReport, Benc
     if frames == 0 {
         return Err(BenchmarkError::NoFrames);
     }
-    let longest = clips.iter().map(|c| c.frames.len()).max().unwrap_or(0);
-    if longest < MIN_CLIP_FRAMES {
-        return Err(BenchmarkError::TooShort {
-            longest,
-            needed: MIN_CLIP_FRAMES,
-        });
-    }
+    long_enough(clips.iter().map(|c| c.frames.len()))?;
     let threads = thread_count(request.threads);
     let methods = evaluate(
         &clips,
@@ -830,13 +836,7 @@ pub fn evaluate_joints(
             methods: Vec::new(),
         });
     }
-    let longest = stretches.iter().map(|s| s.frames.len()).max().unwrap_or(0);
-    if longest < MIN_CLIP_FRAMES {
-        return Err(BenchmarkError::TooShort {
-            longest,
-            needed: MIN_CLIP_FRAMES,
-        });
-    }
+    long_enough(stretches.iter().map(|s| s.frames.len()))?;
     let threads = thread_count(threads);
     let build = || build_named(methods, seed);
     let described = build()?;

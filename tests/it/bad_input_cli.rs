@@ -5,11 +5,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
 
-use esfp::estimate::joints_file::{self, JointsFile, JointsMeta};
-use esfp::estimate::{EstimatedFrame, PoseEstimate};
-use esfp::pipeline::human_from_camera;
-use esfp::skeleton::JOINT_COUNT;
-use nalgebra::Vector3;
+use crate::util::demo_joints;
 
 const INPUT: i32 = 3;
 const OUTPUT: i32 = 4;
@@ -33,39 +29,6 @@ fn error_line(stderr: &str) -> &str {
         .lines()
         .find(|l| l.starts_with("esfp: error:"))
         .unwrap_or_else(|| panic!("no `esfp: error:` line in {stderr}"))
-}
-
-/// A short joint file of the built-in demo motion, 3 m in front of the camera.
-fn demo_joints(path: &Path, seconds: f64, person: bool) {
-    let clip = esfp::motion::procedural::demo_clip();
-    let camera_from_human = human_from_camera().transpose();
-    let frames = clip
-        .frames
-        .iter()
-        .take((clip.fps * seconds) as usize)
-        .enumerate()
-        .map(|(index, pose)| EstimatedFrame {
-            index: index as u64,
-            time_s: index as f64 / clip.fps,
-            pose: person.then(|| PoseEstimate {
-                joints_in_camera: pose.map(|j| camera_from_human * j + Vector3::new(0.0, 0.9, 3.0)),
-                visibility: [1.0; JOINT_COUNT],
-                joints_in_image_px: None,
-                score: 1.0,
-            }),
-        })
-        .collect();
-    joints_file::write(
-        path,
-        &JointsFile {
-            meta: JointsMeta {
-                fps: Some(clip.fps),
-                source: Some("demo".into()),
-            },
-            frames,
-        },
-    )
-    .unwrap();
 }
 
 #[test]

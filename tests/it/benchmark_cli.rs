@@ -92,39 +92,9 @@ fn eval_writes_the_report_schema_and_ranks_savgol_below_noisy() {
 #[test]
 fn a_joint_file_too_short_for_the_measures_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let names: Vec<String> = esfp::skeleton::JOINT_NAMES
-        .iter()
-        .map(|n| format!("\"{n}\""))
-        .collect();
-    let frames: Vec<String> = (0..3)
-        .map(|i| {
-            let joints: Vec<String> = (0..24)
-                .map(|j| {
-                    format!(
-                        "[{:.3},{:.3},3.0]",
-                        0.01 * j as f64,
-                        -0.03 * j as f64 + 0.001 * i as f64
-                    )
-                })
-                .collect();
-            format!(
-                "{{\"index\":{i},\"time_s\":{:.4},\"joints\":[{}]}}",
-                i as f64 / 30.0,
-                joints.join(",")
-            )
-        })
-        .collect();
     let path = dir.path().join("short.json");
-    std::fs::write(
-        &path,
-        format!(
-            "{{\"format\":\"esfp-joints\",\"version\":1,\"frame\":\"camera\",\"units\":\"m\",\"fps\":30,\
-             \"joint_names\":[{}],\"frames\":[{}]}}",
-            names.join(","),
-            frames.join(",")
-        ),
-    )
-    .unwrap();
+    // 0.1 s of the demo at 30 fps: three frames with a person.
+    crate::util::demo_joints(&path, 0.1, true);
     let report = dir.path().join("x.json");
     let output = esfp()
         .args(["eval", "--methods", "savgol", "--joints"])

@@ -3,9 +3,6 @@
 use std::ffi::OsString;
 use std::path::Path;
 
-use esfp::estimate::joints_file::{self, JointsFile, JointsMeta};
-use esfp::estimate::{EstimatedFrame, PoseEstimate};
-use esfp::pipeline::human_from_camera;
 use esfp::skeleton::{JOINT_COUNT, joint};
 use nalgebra::Vector3;
 
@@ -17,39 +14,16 @@ fn write_joints(path: &Path) {
 }
 
 fn write_joints_for(path: &Path, count: u64) {
-    let camera_from_human = human_from_camera().transpose();
-    let frames = (0..count)
-        .map(|i| {
-            let t = i as f64 / 30.0;
-            let mut body = [Vector3::zeros(); JOINT_COUNT];
-            body[joint::RIGHT_SHOULDER] = Vector3::new(0.0, -0.2, 1.4);
-            body[joint::RIGHT_ELBOW] = Vector3::new(0.25, -0.25, 1.35);
-            body[joint::RIGHT_WRIST] = Vector3::new(0.35 + 0.1 * t.sin(), -0.2, 1.5);
-            body[joint::RIGHT_HAND] = body[joint::RIGHT_WRIST] + Vector3::new(0.07, 0.0, 0.0);
-            EstimatedFrame {
-                index: i,
-                time_s: t,
-                pose: (i != 10).then(|| PoseEstimate {
-                    joints_in_camera: body
-                        .map(|j| camera_from_human * j + Vector3::new(0.0, 0.9, 3.0)),
-                    visibility: [1.0; JOINT_COUNT],
-                    joints_in_image_px: None,
-                    score: 1.0,
-                }),
-            }
-        })
-        .collect();
-    joints_file::write(
-        path,
-        &JointsFile {
-            meta: JointsMeta {
-                fps: Some(30.0),
-                source: Some("test".into()),
-            },
-            frames,
-        },
-    )
-    .unwrap();
+    let poses = (0..count).map(|i| {
+        let t = i as f64 / 30.0;
+        let mut body = [Vector3::zeros(); JOINT_COUNT];
+        body[joint::RIGHT_SHOULDER] = Vector3::new(0.0, -0.2, 1.4);
+        body[joint::RIGHT_ELBOW] = Vector3::new(0.25, -0.25, 1.35);
+        body[joint::RIGHT_WRIST] = Vector3::new(0.35 + 0.1 * t.sin(), -0.2, 1.5);
+        body[joint::RIGHT_HAND] = body[joint::RIGHT_WRIST] + Vector3::new(0.07, 0.0, 0.0);
+        (i != 10).then_some(body)
+    });
+    crate::util::write_poses(path, 30.0, poses);
 }
 
 #[test]

@@ -138,20 +138,31 @@ fn a_tolerance_tighter_than_the_servo_droop_is_reported_as_violations() {
     assert!(report.max_reach_error_mm > 1e-4);
 }
 
+/// `esfp twin replay FILE --json JSON [--strict]`.
+fn replay_cli(
+    file: &std::path::Path,
+    json: &std::path::Path,
+    strict: bool,
+) -> std::process::Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_esfp"));
+    command
+        .args(["twin", "replay"])
+        .arg(file)
+        .arg("--json")
+        .arg(json);
+    if strict {
+        command.arg("--strict");
+    }
+    command.output().unwrap()
+}
+
 #[test]
 fn cli_replay_writes_the_report_and_strict_fails_on_a_violation() {
     let folder = tempfile::tempdir().unwrap();
     let good = folder.path().join("good.gcode");
     std::fs::write(&good, "G0 X200 Y0 Z150 F5000\nG0 X240 Y-40 Z90 F5000\n").unwrap();
     let json = folder.path().join("good.json");
-    let status = Command::new(env!("CARGO_BIN_EXE_esfp"))
-        .args(["twin", "replay"])
-        .arg(&good)
-        .arg("--json")
-        .arg(&json)
-        .arg("--strict")
-        .status()
-        .unwrap();
+    let status = replay_cli(&good, &json, true).status;
     assert!(status.success());
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -170,27 +181,14 @@ fn cli_replay_writes_the_report_and_strict_fails_on_a_violation() {
 
     let bad = folder.path().join("bad.gcode");
     std::fs::write(&bad, "G0 X200 Y0 Z150\nG0 X600 Y0 Z0\n").unwrap();
-    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
-        .args(["twin", "replay"])
-        .arg(&bad)
-        .arg("--json")
-        .arg(folder.path().join("bad.json"))
-        .arg("--strict")
-        .output()
-        .unwrap();
+    let output = replay_cli(&bad, &folder.path().join("bad.json"), true);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
     assert!(stderr.contains("E22"), "{stderr}");
 
     let malformed = folder.path().join("malformed.gcode");
     std::fs::write(&malformed, "t=0 G0 X200\nt=later G0 X210\n").unwrap();
-    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
-        .args(["twin", "replay"])
-        .arg(&malformed)
-        .arg("--json")
-        .arg(folder.path().join("malformed.json"))
-        .output()
-        .unwrap();
+    let output = replay_cli(&malformed, &folder.path().join("malformed.json"), false);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
     assert!(
@@ -202,27 +200,14 @@ fn cli_replay_writes_the_report_and_strict_fails_on_a_violation() {
     // firmware does not know fails the check even beside good moves.
     let not_gcode = folder.path().join("notes.gcode");
     std::fs::write(&not_gcode, "HIERARCHY\nROOT Hips\n").unwrap();
-    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
-        .args(["twin", "replay"])
-        .arg(&not_gcode)
-        .arg("--json")
-        .arg(folder.path().join("notes.json"))
-        .output()
-        .unwrap();
+    let output = replay_cli(&not_gcode, &folder.path().join("notes.json"), false);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("none of its 2 line(s)"), "{stderr}");
 
     let mixed = folder.path().join("mixed.gcode");
     std::fs::write(&mixed, "G0 X200 Y0 Z150 F5000\nM9999\n").unwrap();
-    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
-        .args(["twin", "replay"])
-        .arg(&mixed)
-        .arg("--json")
-        .arg(folder.path().join("mixed.json"))
-        .arg("--strict")
-        .output()
-        .unwrap();
+    let output = replay_cli(&mixed, &folder.path().join("mixed.json"), true);
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());

@@ -5,6 +5,12 @@
 use std::path::Path;
 use std::process::Command;
 
+use esfp::estimate::joints_file::{self, JointsFile, JointsMeta};
+use esfp::estimate::{EstimatedFrame, PoseEstimate};
+use esfp::pipeline::human_from_camera;
+use esfp::skeleton::JOINT_COUNT;
+use nalgebra::Vector3;
+
 /// The `esfp` binary that this test run built.
 pub fn esfp() -> Command {
     Command::new(env!("CARGO_BIN_EXE_esfp"))
@@ -29,4 +35,53 @@ pub fn no_partial_files(dir: &Path) {
             path.display()
         );
     }
+}
+
+/// A joint file of `poses` (the body frame, one per frame at `fps`; `None`: no person in that frame), the performer
+/// 3 m in front of the camera.
+pub fn write_poses(
+    path: &Path,
+    fps: f64,
+    poses: impl IntoIterator<Item = Option<[Vector3<f64>; JOINT_COUNT]>>,
+) {
+    let camera_from_human = human_from_camera().transpose();
+    let frames = poses
+        .into_iter()
+        .enumerate()
+        .map(|(index, pose)| EstimatedFrame {
+            index: index as u64,
+            time_s: index as f64 / fps,
+            pose: pose.map(|body| PoseEstimate {
+                joints_in_camera: body.map(|j| camera_from_human * j + Vector3::new(0.0, 0.9, 3.0)),
+                visibility: [1.0; JOINT_COUNT],
+                joints_in_image_px: None,
+                score: 1.0,
+            }),
+        })
+        .collect();
+    joints_file::write(
+        path,
+        &JointsFile {
+            meta: JointsMeta {
+                fps: Some(fps),
+                source: Some("test".into()),
+            },
+            frames,
+        },
+    )
+    .unwrap();
+}
+
+/// A short joint file of the built-in demo motion ([`write_poses`]); `person: false` keeps its frames but no pose.
+pub fn demo_joints(path: &Path, seconds: f64, person: bool) {
+    let clip = esfp::motion::procedural::demo_clip();
+    let count = (clip.fps * seconds) as usize;
+    write_poses(
+        path,
+        clip.fps,
+        clip.frames
+            .into_iter()
+            .take(count)
+            .map(|pose| person.then_some(pose)),
+    );
 }
