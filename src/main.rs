@@ -29,6 +29,8 @@ enum Command {
     Twin(cli::twin::TwinArgs),
     /// Estimate 24 SMPL joints per frame (camera frame, metres) from a video, image folder or camera.
     Estimate(cli::estimate::EstimateArgs),
+    /// Smooth a joint file (the smoothing stage alone): smoothed joints and, for hpstm, their covariance.
+    Smooth(cli::smooth::SmoothArgs),
     /// Follow a joint file with the arm: retarget the right arm, stream to the twin (and the real arm with --real).
     Run(cli::run::RunArgs),
     /// End-to-end throughput and latency on a video, against the Savitzky-Golay baseline in the same run.
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Dataset(command) => cli::dataset::run(command),
         Command::Twin(args) => cli::twin::run(args),
         Command::Estimate(args) => cli::estimate::run(args),
+        Command::Smooth(args) => cli::smooth::run(&args),
         Command::Run(args) => cli::run::run(args),
         Command::Demo(args) => cli::demo::run(args),
         Command::Bench(args) => cli::bench::run(args),

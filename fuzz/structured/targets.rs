@@ -543,6 +543,7 @@ fn sample_joints_file() -> JointsFile {
             visibility: std::array::from_fn(|j| if j % 5 == 0 { 0.5 } else { 1.0 }),
             joints_in_image_px: None,
             score: 0.9,
+            covariance_in_camera_m2: None,
         }),
     };
     JointsFile {

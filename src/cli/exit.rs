@@ -178,6 +178,14 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
                 _ => Exit::Failure,
             };
         }
+        // A smoother name nobody knows is the user's (command line or configuration); a learned model that cannot
+        // load is the environment's.
+        if let Some(smooth) = cause.downcast_ref::<esfp::smooth::SmoothError>() {
+            return match smooth {
+                esfp::smooth::SmoothError::UnknownMethod { .. } => Exit::Input,
+                _ => Exit::Failure,
+            };
+        }
         if let Some(twin) = cause.downcast_ref::<esfp::twin::TwinError>() {
             return match twin {
                 esfp::twin::TwinError::Read { .. }

@@ -9,6 +9,7 @@ pub mod eval;
 pub mod exit;
 pub mod run;
 pub mod run_frames;
+pub mod smooth;
 pub mod soak;
 pub mod twin;
 

@@ -7,7 +7,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{EstimateError, EstimatedFrame, Estimator, EstimatorStats, PoseEstimate};
@@ -134,6 +134,25 @@ struct JsonFrame {
     score: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     image_px: Option<[[f64; 2]; JOINT_COUNT]>,
+    /// Per joint the upper triangle of its covariance, m²: [xx, yy, zz, xy, xz, yz].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    covariance_m2: Option<[[f64; 6]; JOINT_COUNT]>,
+}
+
+/// A symmetric 3×3 covariance as the six numbers a JSON frame stores: [xx, yy, zz, xy, xz, yz].
+fn upper_triangle(c: &Matrix3<f64>) -> [f64; 6] {
+    [
+        c[(0, 0)],
+        c[(1, 1)],
+        c[(2, 2)],
+        c[(0, 1)],
+        c[(0, 2)],
+        c[(1, 2)],
+    ]
+}
+
+fn from_upper_triangle(t: &[f64; 6]) -> Matrix3<f64> {
+    Matrix3::new(t[0], t[3], t[4], t[3], t[1], t[5], t[4], t[5], t[2])
 }
 
 #[derive(Deserialize)]
@@ -157,7 +176,7 @@ fn round_to(value: f64, decimals: i32) -> f64 {
 }
 
 fn json_frame(frame: &EstimatedFrame) -> JsonFrame {
-    let (joints, visibility, score, image_px) = match &frame.pose {
+    let (joints, visibility, score, image_px, covariance_m2) = match &frame.pose {
         Some(pose) => (
             Some(pose.joints_in_camera.map(|j| {
                 // 0.01 mm keeps files small without touching any downstream precision.
@@ -167,8 +186,12 @@ fn json_frame(frame: &EstimatedFrame) -> JsonFrame {
             Some(round_to(pose.score, 4)),
             pose.joints_in_image_px
                 .map(|px| px.map(|p| [round_to(p[0], 3), round_to(p[1], 3)])),
+            // 1e-10 m² is (10 µm)², far below any covariance a smoother reports.
+            pose.covariance_in_camera_m2
+                .as_ref()
+                .map(|c| c.map(|c| upper_triangle(&c).map(|v| round_to(v, 10)))),
         ),
-        None => (None, None, None, None),
+        None => (None, None, None, None, None),
     };
     JsonFrame {
         index: frame.index,
@@ -177,6 +200,7 @@ fn json_frame(frame: &EstimatedFrame) -> JsonFrame {
         visibility,
         score,
         image_px,
+        covariance_m2,
     }
 }
 
@@ -378,6 +402,32 @@ fn check_visibility(
     Ok(())
 }
 
+/// The covariances of one frame, each checked to be one: finite, symmetric by construction, positive semi-definite
+/// (within rounding: the file stores 10 decimals).
+fn check_covariance(
+    path: &Path,
+    field: &str,
+    triangles: &[[f64; 6]; JOINT_COUNT],
+) -> Result<[Matrix3<f64>; JOINT_COUNT], JointsFileError> {
+    let mut covariances = [Matrix3::zeros(); JOINT_COUNT];
+    for (j, t) in triangles.iter().enumerate() {
+        if !t.iter().all(|v| v.is_finite()) {
+            return Err(schema(path, format!("{field}[{j}]"), "not a finite number"));
+        }
+        let c = from_upper_triangle(t);
+        let smallest = c.symmetric_eigenvalues().min();
+        if smallest < -1e-9 * c.trace().abs().max(1e-12) - 1e-10 {
+            return Err(schema(
+                path,
+                format!("{field}[{j}]"),
+                "not a covariance (negative variance along some direction)",
+            ));
+        }
+        covariances[j] = c;
+    }
+    Ok(covariances)
+}
+
 fn read_json(path: &Path, reader: impl std::io::Read) -> Result<JointsFile, JointsFileError> {
     let parsed: JsonFile = serde_json::from_reader(reader).map_err(|e| {
         // serde's message ends with the location, which the error already states on its own.
@@ -442,10 +492,19 @@ fn read_json(path: &Path, reader: impl std::io::Read) -> Result<JointsFile, Join
                 check_joints(path, &format!("{field}.joints"), &joints_in_camera)?;
                 let visibility = raw.visibility.unwrap_or([1.0; JOINT_COUNT]);
                 check_visibility(path, &format!("{field}.visibility"), &visibility)?;
+                let covariance_in_camera_m2 = match &raw.covariance_m2 {
+                    Some(triangles) => Some(Box::new(check_covariance(
+                        path,
+                        &format!("{field}.covariance_m2"),
+                        triangles,
+                    )?)),
+                    None => None,
+                };
                 Some(PoseEstimate {
                     joints_in_camera,
                     visibility,
                     joints_in_image_px: raw.image_px,
+                    covariance_in_camera_m2,
                     score: raw.score.unwrap_or(1.0),
                 })
             }
@@ -568,6 +627,7 @@ fn read_csv(path: &Path, reader: impl BufRead) -> Result<JointsFile, JointsFileE
                 joints_in_camera,
                 visibility,
                 joints_in_image_px: None,
+                covariance_in_camera_m2: None,
                 score,
             })
         };
@@ -641,6 +701,7 @@ mod tests {
             }),
             visibility: std::array::from_fn(|j| j as f64 / 24.0),
             joints_in_image_px: Some(std::array::from_fn(|j| [j as f64, 2.0 * j as f64])),
+            covariance_in_camera_m2: None,
             score: 0.97,
         };
         JointsFile {
@@ -731,5 +792,45 @@ mod tests {
         ));
         std::fs::write(&path, "{\"format\":\"x\",\"version\":1,\"frame\":\"camera\",\"units\":\"m\",\"joint_names\":[],\"frames\":[]}").unwrap();
         assert!(read(&path).unwrap_err().to_string().contains("`format`"));
+    }
+    #[test]
+    fn a_covariance_survives_json_and_a_negative_variance_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut file = sample();
+        let c = Matrix3::new(4e-4, 1e-4, -2e-5, 1e-4, 9e-4, 3e-5, -2e-5, 3e-5, 2.5e-3);
+        if let Some(pose) = file.frames[0].pose.as_mut() {
+            pose.covariance_in_camera_m2 = Some(Box::new([c; JOINT_COUNT]));
+        }
+        let path = dir.path().join("c.json");
+        write(&path, &file).unwrap();
+        let back = read(&path).unwrap();
+        let read_back = back.frames[0].pose.as_ref().unwrap();
+        let covariances = read_back.covariance_in_camera_m2.as_ref().unwrap();
+        assert!(covariances.iter().all(|b| (b - c).abs().max() < 1e-12));
+        assert!(
+            back.frames[2]
+                .pose
+                .as_ref()
+                .unwrap()
+                .covariance_in_camera_m2
+                .is_none()
+        );
+
+        // xx negative: no covariance at all.
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(
+            &path,
+            text.replacen(
+                "\"covariance_m2\":[[0.0004,",
+                "\"covariance_m2\":[[-0.0004,",
+                1,
+            ),
+        )
+        .unwrap();
+        let message = read(&path).unwrap_err().to_string();
+        assert!(
+            message.contains("frames[0].covariance_m2[0]") && message.contains("not a covariance"),
+            "{message}"
+        );
     }
 }

@@ -160,6 +160,7 @@ pub fn pose_from_landmarks(
         joints_in_camera,
         visibility: smpl24_visibility(&landmarks.visibility),
         joints_in_image_px: Some(joints_in_image_px),
+        covariance_in_camera_m2: None,
         score: f64::from(landmarks.presence_flag),
     })
 }

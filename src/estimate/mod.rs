@@ -16,6 +16,8 @@ pub mod romp;
 pub mod smpl;
 pub mod source;
 
+use nalgebra::Matrix3;
+
 use crate::skeleton::{JOINT_COUNT, Pose};
 use source::{Frame, FrameSource, SourceError};
 
@@ -30,6 +32,9 @@ pub struct PoseEstimate {
     pub joints_in_image_px: Option<[[f64; 2]; JOINT_COUNT]>,
     /// Backend confidence that a person is present, in [0, 1].
     pub score: f64,
+    /// Per-joint position covariance in the camera frame, m², when the joints come from a smoother that predicts
+    /// one (`esfp smooth`); an estimator leaves it out.
+    pub covariance_in_camera_m2: Option<Box<[Matrix3<f64>; JOINT_COUNT]>>,
 }
 
 /// The outcome for one frame of the source.

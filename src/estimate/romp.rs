@@ -199,6 +199,7 @@ pub fn decode(
         joints_in_camera: joints_in_body.map(|p| p + root),
         visibility: [f64::from(confidence.clamp(0.0, 1.0)); JOINT_COUNT],
         joints_in_image_px: Some(joints_in_image_px),
+        covariance_in_camera_m2: None,
         score: f64::from(confidence.clamp(0.0, 1.0)),
     })
 }

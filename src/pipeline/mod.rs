@@ -5,7 +5,8 @@
 //! - [`stream`]: the graph (an upstream thread estimating and smoothing, the command loop on the session's clock
 //!   retargeting every tick into the session and its sink, the live safety);
 //! - [`run_source`] here: one run from the session's start to its safe stop, and the summary ([`summary`]);
-//! - [`run`]: `esfp run` end to end (the input, the device, the twin's check, the recording).
+//! - [`run`]: `esfp run` end to end (the input, the device, the twin's check, the recording);
+//! - [`smooth_file`]: a joint file through the smoothing stage alone (`esfp smooth`).
 //!
 //! Offline the clock is simulated and the result deterministic; live it is the wall clock and the latency of
 //! every frame is measured.
@@ -13,6 +14,7 @@
 pub mod input;
 pub mod motion;
 pub mod run;
+pub mod smooth_file;
 pub mod source;
 pub mod stream;
 pub mod summary;

@@ -84,7 +84,8 @@ impl Motion {
         }
     }
 
-    /// Reads a joint file (`esfp estimate`'s output, camera frame) into a motion in the human frame.
+    /// Reads a joint file (`esfp estimate`'s or `esfp smooth`'s output, camera frame) into a motion in the human
+    /// frame, with the covariances a smoothed file carries.
     pub fn from_joints_file(path: &Path) -> Result<Self, PipelineError> {
         let file = joints_file::read(path)?;
         if file.frames.is_empty() {
@@ -98,12 +99,24 @@ impl Motion {
                 path: path.to_path_buf(),
             })?,
         };
-        Ok(Motion::from_camera_frames(
+        let rotation = human_from_camera();
+        Ok(Motion {
             fps,
-            file.frames
+            frames: file
+                .frames
                 .into_iter()
-                .map(|frame| frame.pose.map(|pose| pose.joints_in_camera)),
-        ))
+                .map(|frame| {
+                    frame.pose.map(|pose| HumanFrame {
+                        joints_in_human: pose.joints_in_camera.map(|j| rotation * j),
+                        // A file written by `esfp smooth` carries the smoother's covariance, which the
+                        // retargeter's slow/hold gates then see even when the run smooths no more.
+                        covariance_in_human_m2: pose
+                            .covariance_in_camera_m2
+                            .map(|c| Box::new(c.map(|c| rotation * c * rotation.transpose()))),
+                    })
+                })
+                .collect(),
+        })
     }
 
     /// The motion at fractional frame position `position` (frames since the start): the frame there, or between

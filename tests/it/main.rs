@@ -36,6 +36,7 @@ mod run_cli;
 mod run_live_safety;
 mod run_twin;
 mod run_video_nobody;
+mod smooth_cli;
 mod soak;
 mod stream_pty;
 mod twin_emulator;

@@ -63,6 +63,7 @@ fn demo_joints(path: &Path, frames: usize, repeats: usize) {
                 joints_in_camera: pose.map(|j| camera_from_human * j),
                 visibility: [1.0; esfp::skeleton::JOINT_COUNT],
                 joints_in_image_px: None,
+                covariance_in_camera_m2: None,
                 score: 1.0,
             }),
         })

@@ -47,6 +47,7 @@ fn write_joints(path: &Path) {
                         .map(|j| camera_from_human * j + Vector3::new(0.0, 0.9, 3.0)),
                     visibility: [1.0; JOINT_COUNT],
                     joints_in_image_px: None,
+                    covariance_in_camera_m2: None,
                     score: 1.0,
                 }),
             }

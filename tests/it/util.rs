@@ -55,6 +55,7 @@ pub fn write_poses(
                 joints_in_camera: body.map(|j| camera_from_human * j + Vector3::new(0.0, 0.9, 3.0)),
                 visibility: [1.0; JOINT_COUNT],
                 joints_in_image_px: None,
+                covariance_in_camera_m2: None,
                 score: 1.0,
             }),
         })
