@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 
 use esfp::metrics::benchmark::{self, BenchmarkRequest};
@@ -64,6 +64,10 @@ pub struct EvalArgs {
     /// (use with --split validation).
     #[arg(long)]
     tune: Option<String>,
+    /// Also write, per clip, the ground truth, the noisy input and every method's output (with its covariance) as
+    /// joint files into DIR/<nnn>_<clip>/ (truth.json, noisy.json, <method>.json), to look at or analyse further.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["joints", "tune"])]
+    outputs: Option<PathBuf>,
 }
 
 impl EvalArgs {
@@ -78,6 +82,7 @@ impl EvalArgs {
             seed: self.seed,
             threads: self.threads,
             show_progress: true,
+            outputs: self.outputs.clone(),
         }
     }
 }
@@ -89,6 +94,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .chain(&args.plot)
     {
         super::exit::check_writable(path)?;
+    }
+    if let Some(dir) = &args.outputs {
+        // Made now and probed, so that a folder that cannot hold the files is found before the evaluation runs.
+        std::fs::create_dir_all(dir).with_context(|| super::exit::OutputPath(dir.clone()))?;
+        super::exit::check_writable(&dir.join("truth.json"))?;
     }
     if let Some(method) = &args.tune {
         return tune(args, method);

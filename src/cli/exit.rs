@@ -149,6 +149,7 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
             use esfp::metrics::benchmark::BenchmarkError as B;
             return match benchmark {
                 B::MethodOutput { .. } | B::ThreadPanicked => Exit::Failure,
+                B::Outputs { .. } => Exit::Output,
                 _ => Exit::Input,
             };
         }

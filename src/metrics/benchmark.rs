@@ -18,7 +18,7 @@ use crate::motion::{self, Clip, MotionError, TARGET_FPS, dataset::Split};
 use crate::noise::Profile;
 use crate::pipeline::{Motion, PipelineError};
 use crate::record::report::MethodRow;
-use crate::skeleton::{Pose, joint};
+use crate::skeleton::{JOINT_COUNT, Pose, joint};
 use crate::smooth::{self, SmoothError, SmoothedFrame, Smoother, WHOLE_STREAM};
 
 /// Why a benchmark could not run.
@@ -78,6 +78,12 @@ pub enum BenchmarkError {
     NoPose {
         /// The joint file.
         path: PathBuf,
+    },
+    /// A joint file of `--outputs` could not be written.
+    #[error("cannot write the evaluated trajectories: {source}")]
+    Outputs {
+        /// Why (the cause names the file).
+        source: crate::estimate::joints_file::JointsFileError,
     },
     /// An evaluation thread panicked (a bug in a smoother).
     #[error("an evaluation thread panicked")]
@@ -385,11 +391,12 @@ pub fn evaluate(
     threads: usize,
 ) -> Result<Vec<MethodReport>, BenchmarkError> {
     let build = || build_named(methods, seed);
-    evaluate_smoothers(clips, &build, profile, seed, show_progress, threads)
+    evaluate_smoothers(clips, &build, profile, seed, show_progress, threads, None)
 }
 
 /// [`evaluate`] for smoothers built by the caller (e.g. a tuning grid): `build` is called once per thread. The name
-/// `clean` feeds the ground truth.
+/// `clean` feeds the ground truth. With `outputs`, every clip's truth, noisy input and method outputs are also
+/// written there as joint files ([`write_trajectories`]).
 pub fn evaluate_smoothers(
     clips: &[Clip],
     build: &(dyn Fn() -> Result<Methods, BenchmarkError> + Sync),
@@ -397,12 +404,15 @@ pub fn evaluate_smoothers(
     seed: u64,
     show_progress: bool,
     threads: usize,
+    outputs: Option<&Path>,
 ) -> Result<Vec<MethodReport>, BenchmarkError> {
     let described = build()?;
+    let outputs_dir = outputs;
     let bar = crate::progress::bar(clips.len() as u64, "evaluating", show_progress);
     let work = |k: usize, clip: &Clip, methods: &mut Methods| {
         let noisy = profile.corrupt(&clip.frames, clip_seed(seed, k));
         let mut per_method = Vec::with_capacity(methods.len());
+        let mut trajectories = Vec::new();
         for (name, smoother) in methods.iter_mut() {
             let input = if name == "clean" {
                 &clip.frames
@@ -432,6 +442,17 @@ pub fn evaluate_smoothers(
                 sums.covariance.add(frame, truth);
             }
             per_method.push(sums);
+            if outputs_dir.is_some() {
+                trajectories.push((name.clone(), outputs));
+            }
+        }
+        if let Some(dir) = outputs_dir {
+            write_trajectories(
+                &dir.join(trajectory_folder(k, &clip.name)),
+                clip,
+                &noisy,
+                &trajectories,
+            )?;
         }
         Ok(per_method)
     };
@@ -471,6 +492,89 @@ pub fn evaluate_smoothers(
         .collect())
 }
 
+/// `name` with anything but letters, digits, `-`, `_` and `.` replaced and no leading dot, so that it names a file
+/// inside its folder and nothing else.
+fn file_safe(name: &str) -> String {
+    let safe: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    safe.trim_start_matches('.').to_string()
+}
+
+/// The folder of clip `k`'s trajectories: its position (so two clips never share one) and its name.
+pub fn trajectory_folder(k: usize, clip_name: &str) -> String {
+    format!("{k:03}_{}", file_safe(clip_name))
+}
+
+/// Writes one clip's ground truth (`truth.json`), the noisy input the methods saw (`noisy.json`) and each method's
+/// output (`<method>.json`, with its covariance when it gives one) into `dir` as joint files at the clip's 30 fps.
+/// The clip's frame is the performer's, so the joints are written as a camera standing at its origin would see
+/// them (`human_from_camera`'s inverse): `esfp eval --joints`, `esfp run --joints` and
+/// `pipeline::Motion::from_joints_file` read back exactly the poses that were evaluated.
+pub fn write_trajectories(
+    dir: &Path,
+    clip: &Clip,
+    noisy: &[Pose],
+    methods: &[(String, Vec<SmoothedFrame>)],
+) -> Result<(), BenchmarkError> {
+    use crate::estimate::joints_file::{self, JointsFile, JointsFileError, JointsMeta};
+    use crate::estimate::{EstimatedFrame, PoseEstimate};
+    let camera_from_human = crate::pipeline::human_from_camera().transpose();
+    std::fs::create_dir_all(dir).map_err(|e| BenchmarkError::Outputs {
+        source: JointsFileError::Io {
+            path: dir.to_path_buf(),
+            message: e.to_string(),
+        },
+    })?;
+    let write = |name: &str,
+                 frames: &mut dyn Iterator<
+        Item = (Pose, Option<&[nalgebra::Matrix3<f64>; JOINT_COUNT]>),
+    >| {
+        let file = JointsFile {
+            meta: JointsMeta {
+                fps: Some(TARGET_FPS),
+                source: Some(format!("esfp eval: {} ({name})", clip.name)),
+            },
+            frames: frames
+                .enumerate()
+                .map(|(i, (pose, covariance))| EstimatedFrame {
+                    index: i as u64,
+                    time_s: i as f64 / TARGET_FPS,
+                    pose: Some(PoseEstimate {
+                        joints_in_camera: pose.map(|j| camera_from_human * j),
+                        visibility: [1.0; JOINT_COUNT],
+                        joints_in_image_px: None,
+                        score: 1.0,
+                        covariance_in_camera_m2: covariance.map(|c| {
+                            Box::new(
+                                c.map(|c| camera_from_human * c * camera_from_human.transpose()),
+                            )
+                        }),
+                    }),
+                })
+                .collect(),
+        };
+        joints_file::write(dir.join(format!("{name}.json")), &file)
+            .map_err(|source| BenchmarkError::Outputs { source })
+    };
+    write("truth", &mut clip.frames.iter().map(|p| (*p, None)))?;
+    write("noisy", &mut noisy.iter().map(|p| (*p, None)))?;
+    for (name, frames) in methods {
+        write(
+            &file_safe(name),
+            &mut frames.iter().map(|f| (f.pose, f.covariance.as_deref())),
+        )?;
+    }
+    Ok(())
+}
+
 /// What a benchmark run evaluates.
 #[derive(Clone, Debug)]
 pub struct BenchmarkRequest {
@@ -492,6 +596,8 @@ pub struct BenchmarkRequest {
     pub threads: Option<usize>,
     /// Progress bars on stderr.
     pub show_progress: bool,
+    /// Also write every clip's trajectories here ([`write_trajectories`]).
+    pub outputs: Option<PathBuf>,
 }
 
 /// Loads what `request` names and evaluates every method on it: the report of `esfp eval`.
@@ -508,6 +614,15 @@ pub fn run_benchmark(request: &BenchmarkRequest) -> Result<BenchmarkReport, Benc
     };
     if request.demo {
         clips.push(motion::procedural::demo_clip());
+        // The demo comes last, so the frame budget applies to it as to the clip that ends a split.
+        if let Some(budget) = request.max_frames {
+            let mut left = budget;
+            clips.retain_mut(|clip| {
+                clip.frames.truncate(left);
+                left -= clip.frames.len();
+                !clip.frames.is_empty()
+            });
+        }
     }
     let frames: usize = clips.iter().map(|c| c.frames.len()).sum();
     if frames == 0 {
@@ -515,13 +630,15 @@ pub fn run_benchmark(request: &BenchmarkRequest) -> Result<BenchmarkReport, Benc
     }
     long_enough(clips.iter().map(|c| c.frames.len()))?;
     let threads = thread_count(request.threads);
-    let methods = evaluate(
+    let build = || build_named(&request.methods, request.seed);
+    let methods = evaluate_smoothers(
         &clips,
-        &request.methods,
+        &build,
         request.profile,
         request.seed,
         request.show_progress,
         threads,
+        request.outputs.as_deref(),
     )?;
     Ok(BenchmarkReport {
         fps: TARGET_FPS,
@@ -708,6 +825,7 @@ pub fn tune(request: &BenchmarkRequest, method: &str) -> Result<TuningResult, Be
         request.seed,
         request.show_progress,
         threads,
+        None,
     )?;
     settings.sort_by(|a, b| a.mpjpe_mm.total_cmp(&b.mpjpe_mm));
     let best = settings.first().map_or(f64::NAN, |r| r.mpjpe_mm);

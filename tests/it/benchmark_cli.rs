@@ -299,3 +299,101 @@ fn dataset_export_writes_given_clips_and_the_demo_in_the_split_format() {
     assert!(!dir.path().join("escape.npy").exists());
     assert!(!dir.path().parent().unwrap().join("escape.npy").exists());
 }
+
+/// Mean joint distance between two joint files' posed frames, mm.
+fn mean_distance_mm(a: &Path, b: &Path) -> f64 {
+    let (a, b) = (
+        esfp::pipeline::Motion::from_joints_file(a).unwrap(),
+        esfp::pipeline::Motion::from_joints_file(b).unwrap(),
+    );
+    assert_eq!(a.frames.len(), b.frames.len());
+    let (mut sum, mut count) = (0.0, 0);
+    for (a, b) in a.frames.iter().zip(&b.frames) {
+        let (a, b) = (a.as_ref().unwrap(), b.as_ref().unwrap());
+        for (p, q) in a.joints_in_human.iter().zip(&b.joints_in_human) {
+            sum += (p - q).norm();
+            count += 1;
+        }
+    }
+    sum / count as f64 * 1e3
+}
+
+#[test]
+fn eval_outputs_are_the_trajectories_it_measured() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("eval.json");
+    let outputs = dir.path().join("trajectories");
+    let output = esfp()
+        .args([
+            "eval",
+            "--demo",
+            "--profile",
+            "blazepose",
+            "--max-frames",
+            "120",
+        ])
+        .args(["--methods", "noisy,savgol,kalman-rts", "--json"])
+        .arg(&json)
+        .arg("--outputs")
+        .arg(&outputs)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let clip = std::fs::read_dir(&outputs)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    assert!(
+        clip.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("000_demo"),
+        "{}",
+        clip.display()
+    );
+    // The truth read back is the demo clip itself, and each method's file is what its MPJPE was measured on
+    // (to the files' 0.01 mm).
+    let demo = esfp::motion::procedural::demo_clip();
+    let truth = esfp::pipeline::Motion::from_joints_file(&clip.join("truth.json")).unwrap();
+    assert_eq!(truth.frames.len(), 120);
+    for (read, frame) in truth.frames.iter().zip(&demo.frames) {
+        for (p, q) in read.as_ref().unwrap().joints_in_human.iter().zip(frame) {
+            assert!((p - q).norm() < 1e-5);
+        }
+    }
+    for method in report["methods"].as_array().unwrap() {
+        let name = method["name"].as_str().unwrap();
+        let measured =
+            mean_distance_mm(&clip.join(format!("{name}.json")), &clip.join("truth.json"));
+        let reported = method["mpjpe_mm"].as_f64().unwrap();
+        assert!(
+            (measured - reported).abs() < 0.02,
+            "{name}: {measured} vs {reported}"
+        );
+    }
+    let kalman = esfp::estimate::joints_file::read(clip.join("kalman-rts.json")).unwrap();
+    assert!(
+        kalman
+            .frames
+            .iter()
+            .all(|f| f.pose.as_ref().unwrap().covariance_in_camera_m2.is_some())
+    );
+
+    // A folder that cannot be made is found before anything is evaluated.
+    let output = esfp()
+        .args(["eval", "--demo", "--methods", "savgol", "--json"])
+        .arg(dir.path().join("x.json"))
+        .args(["--outputs", "/proc/esfp/trajectories"])
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(4));
+    assert!(!dir.path().join("x.json").exists());
+}
