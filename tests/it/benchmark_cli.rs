@@ -323,28 +323,21 @@ fn eval_outputs_are_the_trajectories_it_measured() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("eval.json");
     let outputs = dir.path().join("trajectories");
-    let output = esfp()
-        .args([
-            "eval",
-            "--demo",
-            "--profile",
-            "blazepose",
-            "--max-frames",
-            "120",
-        ])
-        .args(["--methods", "noisy,savgol,kalman-rts", "--json"])
-        .arg(&json)
-        .arg("--outputs")
-        .arg(&outputs)
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
+    crate::util::succeeds(
+        esfp()
+            .args(["eval", "--demo", "--profile", "blazepose"])
+            .args([
+                "--max-frames",
+                "120",
+                "--methods",
+                "noisy,savgol,kalman-rts",
+            ])
+            .arg("--json")
+            .arg(&json)
+            .arg("--outputs")
+            .arg(&outputs),
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let report = crate::util::read_json(&json);
     let clip = std::fs::read_dir(&outputs)
         .unwrap()
         .next()

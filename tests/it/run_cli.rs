@@ -6,7 +6,7 @@ use std::path::Path;
 use esfp::skeleton::{JOINT_COUNT, joint};
 use nalgebra::Vector3;
 
-use crate::util::esfp;
+use crate::util::{esfp, read_json};
 
 /// Two seconds of a right arm reaching forward and back, performer 3 m from the camera, one frame without a pose.
 fn write_joints(path: &Path) {
@@ -147,10 +147,6 @@ impl Drop for Emulate {
 }
 
 /// A JSON file the run wrote (its `--json` summary, a replay report).
-fn read_json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
 fn gcode_lines(log: &Path) -> Vec<String> {
     std::fs::read_to_string(log)
         .unwrap()

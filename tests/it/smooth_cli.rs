@@ -10,7 +10,7 @@ use esfp::pipeline::{Motion, human_from_camera};
 use esfp::skeleton::Pose;
 use esfp::smooth::smooth_clip;
 
-use crate::util::{esfp, write_poses};
+use crate::util::{esfp, read_json, succeeds, write_poses};
 
 /// The frame written without a pose.
 const GAP: usize = 45;
@@ -52,22 +52,16 @@ fn hpstm_smooths_a_joint_file_and_its_covariance_reaches_the_run() {
     let truth = noisy_demo(&input);
     let out = dir.path().join("smoothed.json");
     let summary_path = dir.path().join("summary.json");
-    let output = esfp()
-        .args(["smooth", "--smoother", "hpstm", "--joints"])
-        .arg(&input)
-        .arg("--out")
-        .arg(&out)
-        .arg("--json")
-        .arg(&summary_path)
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
+    succeeds(
+        esfp()
+            .args(["smooth", "--smoother", "hpstm", "--joints"])
+            .arg(&input)
+            .arg("--out")
+            .arg(&out)
+            .arg("--json")
+            .arg(&summary_path),
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    let summary = read_json(&summary_path);
     assert_eq!(summary["frames"], 90);
     assert_eq!(summary["frames_with_pose"], 89);
     assert_eq!(summary["stretches"], 2);
@@ -138,47 +132,41 @@ fn csv_output_warns_that_the_covariance_is_left_out_and_errors_have_their_codes(
     let out_arg = out.to_str().unwrap();
     let nobody = dir.path().join("nobody.json");
     crate::util::demo_joints(&nobody, 1.0, false);
-    for (args, code, says) in [
+    let nobody_arg = nobody.to_str().unwrap();
+    let bad_out = "/proc/esfp/out.json";
+    // (input, output, smoother, exit code, what the message says)
+    for (joints, to, smoother, code, says) in [
         (
-            vec![
-                "--joints",
-                input_arg,
-                "--out",
-                out_arg,
-                "--smoother",
-                "bogus",
-            ],
+            input_arg,
+            out_arg,
+            "bogus",
             3,
             "unknown smoothing method `bogus`",
         ),
         (
-            vec![
-                "--joints",
-                input_arg,
-                "--out",
-                out_arg,
-                "--smoother",
-                "none",
-            ],
+            input_arg,
+            out_arg,
+            "none",
             3,
             "would write the input unchanged",
         ),
+        (nobody_arg, out_arg, "savgol", 3, "nothing to smooth"),
         (
-            vec!["--joints", nobody.to_str().unwrap(), "--out", out_arg],
-            3,
-            "nothing to smooth",
-        ),
-        (
-            vec!["--joints", "/nonexistent/in.json", "--out", out_arg],
+            "/nonexistent/in.json",
+            out_arg,
+            "savgol",
             3,
             "/nonexistent/in.json",
         ),
         (
-            vec!["--joints", input_arg, "--out", "/proc/esfp/out.json"],
+            input_arg,
+            bad_out,
+            "savgol",
             4,
             "cannot write /proc/esfp/out.json",
         ),
     ] {
+        let args = ["--joints", joints, "--out", to, "--smoother", smoother];
         let output = smooth(&args);
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(output.status.code(), Some(code), "{args:?}: {stderr}");

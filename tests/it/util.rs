@@ -16,6 +16,22 @@ pub fn esfp() -> Command {
     Command::new(env!("CARGO_BIN_EXE_esfp"))
 }
 
+/// Runs `command`, failing the test with its standard error unless it succeeds.
+pub fn succeeds(command: &mut Command) -> std::process::Output {
+    let output = command.output().unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    output
+}
+
+/// A JSON file (a summary, a report) as a value.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 /// The one rule for a missing input, shared with the library's unit tests (the same file, compiled here too).
 #[path = "../../src/test_support.rs"]
 mod test_support;
