@@ -344,6 +344,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     for command in &summary.rejected_commands {
         tracing::warn!("refused (E22): {command}");
     }
+    if summary.uncertain_slowed + summary.uncertain_held > 0 {
+        tracing::info!(
+            "the smoother's covariance slowed the arm on {} tick(s) and held it on {} ({:.1}% of {} ticks)",
+            summary.uncertain_slowed,
+            summary.uncertain_held,
+            (summary.uncertain_slowed + summary.uncertain_held) as f64 * 100.0
+                / summary.ticks.max(1) as f64,
+            summary.ticks
+        );
+    }
     if summary.source_stalls > 0 || summary.lost_person_homes > 0 {
         tracing::warn!(
             "the source stalled {} time(s) ({:.1} s held{}); the arm went home {} time(s) with nobody in view",

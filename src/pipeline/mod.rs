@@ -307,6 +307,8 @@ pub fn run_source(
         .map(|(_, s)| s.rejected_e22);
     summary.ticks = retarget.ticks;
     summary.clipped = retarget.clipped;
+    summary.uncertain_slowed = retarget.slowed;
+    summary.uncertain_held = retarget.held_uncertain;
     summary.clipped_share = if retarget.ticks_with_pose > 0 {
         retarget.clipped as f64 / retarget.ticks_with_pose as f64
     } else {

@@ -51,6 +51,10 @@ pub struct RunSummary {
     pub ticks: u64,
     /// Share of the ticks with a pose that were clipped, 0 to 1.
     pub clipped_share: f64,
+    /// Ticks on which the smoother's covariance of the arm joints slowed the arm (`retarget.uncertainty`), not held.
+    pub uncertain_slowed: u64,
+    /// Ticks on which that covariance held the arm where it was.
+    pub uncertain_held: u64,
     /// Moves the twin's replay check judged (the others were superseded by newer targets), when it ran.
     pub reach_checked: Option<u64>,
     /// Tool-to-target distance one tick after each move, mm: mean, 95th percentile, largest; and the samples.

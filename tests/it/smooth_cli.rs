@@ -7,7 +7,7 @@ use esfp::estimate::joints_file;
 use esfp::motion::procedural::demo_clip;
 use esfp::noise::Profile;
 use esfp::pipeline::{Motion, human_from_camera};
-use esfp::skeleton::Pose;
+use esfp::skeleton::{Pose, joint};
 use esfp::smooth::smooth_clip;
 
 use crate::util::{esfp, read_json, succeeds, write_poses};
@@ -105,6 +105,61 @@ fn hpstm_smooths_a_joint_file_and_its_covariance_reaches_the_run() {
             assert!((p - e).norm() < 2e-5);
         }
     }
+}
+
+/// The smoother's covariance reaches the arm through a smoothed file: following it with no smoother slows and holds
+/// the arm on the same ticks as smoothing during the run, here over a second in which the right arm is guessed.
+#[test]
+fn a_smoothed_file_slows_and_holds_the_arm_where_the_run_would() {
+    let dir = tempfile::tempdir().unwrap();
+    let clean: Vec<Pose> = demo_clip().frames.into_iter().take(120).collect();
+    let mut noisy = Profile::Blazepose.corrupt(&clean, 5);
+    let arm = [
+        joint::RIGHT_SHOULDER,
+        joint::RIGHT_ELBOW,
+        joint::RIGHT_WRIST,
+        joint::RIGHT_HAND,
+    ];
+    for (i, pose) in noisy.iter_mut().enumerate().skip(50).take(30) {
+        for (depth, &j) in arm.iter().enumerate() {
+            // Jumps of 10-20 cm from frame to frame, as an estimator's guesses of a hidden arm.
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            pose[j] +=
+                nalgebra::Vector3::new(1.0, -1.0, 0.5) * (sign * 0.05 * (depth as f64 + 1.0));
+        }
+    }
+    let input = dir.path().join("occluded.json");
+    write_poses(&input, 30.0, noisy.into_iter().map(Some));
+    let smoothed = dir.path().join("smoothed.json");
+    succeeds(
+        esfp()
+            .args(["smooth", "--smoother", "hpstm", "--joints"])
+            .arg(&input)
+            .arg("--out")
+            .arg(&smoothed),
+    );
+    let run = |joints: &Path, smoother: &str, name: &str| {
+        let summary = dir.path().join(format!("{name}.json"));
+        succeeds(
+            esfp()
+                .args(["run", "--smoother", smoother, "--joints"])
+                .arg(joints)
+                .arg("--json")
+                .arg(&summary),
+        );
+        let summary = read_json(&summary);
+        (
+            summary["uncertain_slowed"].as_u64().unwrap(),
+            summary["uncertain_held"].as_u64().unwrap(),
+        )
+    };
+    let during = run(&input, "hpstm", "during");
+    let before = run(&smoothed, "none", "before");
+    assert!(
+        during.0 + during.1 > 0,
+        "the guessed arm never slowed the arm: {during:?}"
+    );
+    assert_eq!(before, during);
 }
 
 #[test]
