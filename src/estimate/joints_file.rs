@@ -403,7 +403,7 @@ fn check_visibility(
 }
 
 /// The covariances of one frame, each checked to be one: finite, symmetric by construction, positive semi-definite
-/// (within rounding: the file stores 10 decimals).
+/// within the file's rounding (10 decimals move an eigenvalue by at most 1.5e-10 m², so 1e-9 m² is allowed).
 fn check_covariance(
     path: &Path,
     field: &str,
@@ -416,7 +416,7 @@ fn check_covariance(
         }
         let c = from_upper_triangle(t);
         let smallest = c.symmetric_eigenvalues().min();
-        if smallest < -1e-9 * c.trace().abs().max(1e-12) - 1e-10 {
+        if smallest < -1e-9 {
             return Err(schema(
                 path,
                 format!("{field}[{j}]"),
