@@ -29,7 +29,7 @@ enum Command {
     Twin(cli::twin::TwinArgs),
     /// Estimate 24 SMPL joints per frame (camera frame, metres) from a video, image folder or camera.
     Estimate(cli::estimate::EstimateArgs),
-    /// Smooth a joint file (the smoothing stage alone): smoothed joints and, for hpstm, their covariance.
+    /// Smooth a joint file (the smoothing stage alone): smoothed joints, and their covariance where the method gives one.
     Smooth(cli::smooth::SmoothArgs),
     /// Follow a joint file with the arm: retarget the right arm, stream to the twin (and the real arm with --real).
     Run(cli::run::RunArgs),
