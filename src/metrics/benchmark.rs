@@ -904,6 +904,8 @@ pub struct GtFreeReport {
 /// A stretch of consecutive poses of one joint file.
 struct Stretch {
     file: usize,
+    /// The file's frame rate.
+    fps: f64,
     frames: Vec<Pose>,
 }
 
@@ -935,6 +937,7 @@ pub fn evaluate_joints(
                 None if !current.is_empty() => {
                     stretches.push(Stretch {
                         file: f,
+                        fps: motion.fps,
                         frames: std::mem::take(&mut current),
                     });
                     count += 1;
@@ -963,7 +966,9 @@ pub fn evaluate_joints(
         let mut per_method = Vec::with_capacity(methods.len());
         for (_, smoother) in methods.iter_mut() {
             let started = Instant::now();
-            let out = smooth::smooth_clip(smoother.as_mut(), &stretch.frames);
+            // At the file's rate, as a run would smooth it (a faster file is resampled: smooth::rate).
+            let (out, _) =
+                smooth::rate::smooth_clip_at(smoother.as_mut(), &stretch.frames, stretch.fps);
             let seconds = started.elapsed().as_secs_f64();
             let predicted: Vec<Pose> = out.iter().map(|f| f.pose).collect();
             let mut sums = GtFreeSums::default();

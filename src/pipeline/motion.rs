@@ -148,7 +148,8 @@ impl Motion {
     }
 }
 
-fn infer_fps(frames: &[EstimatedFrame]) -> Option<f64> {
+/// The frame rate the frames' times give, when they give one.
+pub(crate) fn infer_fps(frames: &[EstimatedFrame]) -> Option<f64> {
     let first = frames.first()?.time_s;
     let last = frames.last()?.time_s;
     let span = last - first;

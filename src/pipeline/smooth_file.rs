@@ -9,6 +9,8 @@
 //!   without a pose stays one.
 //! - The covariance is the smoother's, rotated into the camera frame; a method without one keeps the covariance
 //!   the input carried, if any (as a run passes it on).
+//! - A file faster than 30 fps (its `fps`, else its frame times) is smoothed on a 30 fps resampling, as a run
+//!   smooths such a source ([`crate::smooth::rate`]).
 
 use std::time::Instant;
 
@@ -19,7 +21,8 @@ use crate::estimate::joints_file::{JointsFile, JointsMeta};
 use crate::estimate::{EstimatedFrame, PoseEstimate};
 use crate::pipeline::human_from_camera;
 use crate::skeleton::{JOINT_COUNT, Pose};
-use crate::smooth::{SmoothedFrame, Smoother, WHOLE_STREAM, smooth_clip};
+use crate::smooth::rate::{resamples, smooth_clip_at};
+use crate::smooth::{SmoothedFrame, Smoother, WHOLE_STREAM};
 
 /// Why a joint file could not be smoothed.
 #[derive(Debug, thiserror::Error)]
@@ -63,13 +66,20 @@ pub struct SmoothSummary {
 }
 
 /// Smooths every stretch of posed frames of `file` with `smoother`, as a run would (see the module's contract).
-pub fn smooth_joints(
+pub fn smooth_joints<'a>(
     file: &JointsFile,
-    smoother: &mut dyn Smoother,
+    smoother: &mut (dyn Smoother + 'a),
 ) -> Result<(JointsFile, SmoothSummary), SmoothFileError> {
+    // No rate known: the frames as they come.
+    let fps = file
+        .meta
+        .fps
+        .filter(|f| f.is_finite() && *f > 0.0)
+        .or_else(|| crate::pipeline::motion::infer_fps(&file.frames))
+        .unwrap_or(crate::motion::TARGET_FPS);
     let human_from_camera = human_from_camera();
     let camera_from_human = human_from_camera.transpose();
-    let setting = smoother.name();
+    let mut setting = smoother.name();
     let mut frames: Vec<EstimatedFrame> = file.frames.clone();
     let mut stretches = 0;
     let mut frames_with_pose = 0;
@@ -89,8 +99,9 @@ pub fn smooth_joints(
             .map(|p| p.joints_in_camera.map(|j| human_from_camera * j))
             .collect();
         let started = Instant::now();
-        let smoothed = smooth_clip(smoother, &joints_in_human);
+        let (smoothed, described) = smooth_clip_at(smoother, &joints_in_human, fps);
         seconds += started.elapsed().as_secs_f64();
+        setting = described;
         if smoothed.len() != joints_in_human.len()
             || smoothed
                 .iter()
@@ -117,7 +128,11 @@ pub fn smooth_joints(
             frames: frames.len(),
         });
     }
-    let lookahead = smoother.lookahead_frames();
+    let lookahead = if resamples(fps) {
+        crate::smooth::rate::AtModelRate::new(&mut *smoother, fps).lookahead_frames()
+    } else {
+        smoother.lookahead_frames()
+    };
     let summary = SmoothSummary {
         frames: frames.len(),
         frames_with_pose,

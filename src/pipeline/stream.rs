@@ -479,8 +479,13 @@ pub fn stream(
             return outcome;
         }
     };
+    let fps = source
+        .fps_hint()
+        .filter(|f| f.is_finite() && *f > 0.0)
+        .unwrap_or(30.0);
     let smoother = match config.build_smoother() {
-        Ok(smoother) => smoother,
+        // The smoothers count frames at 30 fps; a faster source is resampled for them (`smooth::rate`).
+        Ok(smoother) => smoother.map(|s| crate::smooth::rate::for_source_rate(s, fps)),
         Err(error) => {
             summary.end = crate::arm::session::EndReason::Error(error.to_string());
             return outcome;
@@ -506,10 +511,6 @@ pub fn stream(
     } else {
         Some(lookahead as u64)
     };
-    let fps = source
-        .fps_hint()
-        .filter(|f| f.is_finite() && *f > 0.0)
-        .unwrap_or(30.0);
     summary.source_fps = fps;
     source.start();
     let stop_upstream = AtomicBool::new(false);

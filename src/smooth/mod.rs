@@ -10,6 +10,7 @@ pub mod hpstm;
 pub mod kalman;
 pub mod one_euro;
 pub mod particle;
+pub mod rate;
 pub mod savgol;
 
 use nalgebra::Matrix3;

@@ -229,3 +229,51 @@ fn csv_output_warns_that_the_covariance_is_left_out_and_errors_have_their_codes(
     }
     assert!(!out.exists());
 }
+
+/// A 60 fps file is smoothed on a 30 fps resampling (the smoothers count frames), in `esfp smooth` and in a run:
+/// the look-ahead is the same time as at 30 fps, twice the frames.
+#[test]
+fn a_60_fps_file_is_smoothed_at_30_fps_and_waits_as_long() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("fast.json");
+    let clean: Vec<Pose> = demo_clip().frames.into_iter().take(120).collect();
+    write_poses(
+        &input,
+        60.0,
+        Profile::Complex.corrupt(&clean, 2).into_iter().map(Some),
+    );
+    let summary = dir.path().join("smooth.json");
+    succeeds(
+        esfp()
+            .args(["smooth", "--smoother", "savgol", "--joints"])
+            .arg(&input)
+            .arg("--out")
+            .arg(dir.path().join("smoothed.json"))
+            .arg("--json")
+            .arg(&summary),
+    );
+    let summary = read_json(&summary);
+    assert!(
+        summary["smoother"]
+            .as_str()
+            .unwrap()
+            .contains("at 30 fps (resampled from 60"),
+        "{summary}"
+    );
+    // savgol waits 7 frames at 30 fps: 14 at 60.
+    assert_eq!(summary["lookahead_frames"], 14);
+    let run = dir.path().join("run.json");
+    succeeds(
+        esfp()
+            .args(["run", "--smoother", "savgol", "--joints"])
+            .arg(&input)
+            .arg("--json")
+            .arg(&run),
+    );
+    let run = read_json(&run);
+    assert_eq!(run["lookahead_frames"], 14);
+    assert!(
+        (run["lookahead_ms"].as_f64().unwrap() - 7.0 / 30.0 * 1e3).abs() < 1e-6,
+        "{run}"
+    );
+}
