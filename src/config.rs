@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::arm::kinematics::{EndEffector, Kinematics};
 use crate::arm::session::SessionConfig;
 use crate::estimate::blazepose::BlazePoseConfig;
 use crate::estimate::lifting::{CameraModel, DEFAULT_HORIZONTAL_FOV_DEG, Intrinsics};
@@ -175,6 +176,13 @@ impl Default for TwinConfig {
 }
 
 impl TwinConfig {
+    /// Every setting in its range (the error names the key within `[twin]`).
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        // Past a few seconds every streamed move is superseded before it is judged, so the check judges nothing.
+        OutOfRange::check("settle_s", self.settle_s, 0.0, 10.0)?;
+        check_reach_tolerance("reach_tolerance_mm", self.reach_tolerance_mm)
+    }
+
     /// The replay check's settings (settle time, reach tolerance) with the rest at their defaults.
     pub fn replay_settings(&self) -> ReplaySettings {
         ReplaySettings {
@@ -183,6 +191,17 @@ impl TwinConfig {
             ..ReplaySettings::default()
         }
     }
+}
+
+/// A reach tolerance: from the G-code's coordinate resolution (a tighter one judges the rounding of the targets) to
+/// well beyond any step of the arm (a looser one judges nothing).
+fn check_reach_tolerance(key: &str, tolerance_mm: f64) -> Result<(), OutOfRange> {
+    OutOfRange::check(
+        key,
+        tolerance_mm,
+        crate::retarget::reach::COORDINATE_RESOLUTION_MM,
+        100.0,
+    )
 }
 
 /// Where outputs go.
@@ -222,6 +241,68 @@ impl Default for DemoConfig {
         }
     }
 }
+
+/// A setting outside its allowed range; the stages' `validate` functions return it, naming the key relative to
+/// their own table, and each table above adds its name ([`OutOfRange::within`]), so the message names the dotted
+/// key as it is written in the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutOfRange {
+    /// The dotted key, relative to the table that found it.
+    pub key: String,
+    /// The value given.
+    pub value: f64,
+    /// The smallest allowed value.
+    pub min: f64,
+    /// The largest allowed value.
+    pub max: f64,
+    /// Why the range is what it is, where the bounds are not obvious.
+    pub why: Option<&'static str>,
+}
+
+impl OutOfRange {
+    /// `Ok` when `value` lies in `[min, max]` (NaN never does).
+    pub fn check(key: &str, value: f64, min: f64, max: f64) -> Result<(), OutOfRange> {
+        if value >= min && value <= max {
+            Ok(())
+        } else {
+            Err(OutOfRange {
+                key: key.to_string(),
+                value,
+                min,
+                max,
+                why: None,
+            })
+        }
+    }
+
+    /// The same error with the reason for its bounds.
+    pub fn because(mut self, why: &'static str) -> Self {
+        self.why = Some(why);
+        self
+    }
+
+    /// The same error with its key inside `table` (`stream` turns `max_in_flight` into `stream.max_in_flight`).
+    pub fn within(mut self, table: &str) -> Self {
+        self.key = format!("{table}.{}", self.key);
+        self
+    }
+}
+
+impl std::fmt::Display for OutOfRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} = {} is out of range: it must lie in [{}, {}]",
+            self.key, self.value, self.min, self.max
+        )?;
+        if let Some(why) = self.why {
+            write!(f, " ({why})")?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for OutOfRange {}
 
 /// A configuration file that cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -296,8 +377,11 @@ impl Config {
             path: origin.to_path_buf(),
             message,
         };
+        // The run fits the workspace mapping to the firmware's reachable set in normal mode; fitting it here too
+        // (the fit is cached, so the run does not pay twice) refuses settings that leave it no room before the
+        // arm is touched.
         self.retarget
-            .validate()
+            .validate_for(&Kinematics::new(EndEffector::Normal))
             .map_err(|error| invalid(format!("[retarget] {error}")))?;
         self.run_config()
             .build_smoother()
@@ -322,6 +406,18 @@ impl Config {
                 estimate.images_fps
             )));
         }
+        let out_of_range = |error: OutOfRange| invalid(error.to_string());
+        check_reach_tolerance("reach_tolerance_mm", self.reach_tolerance_mm)
+            .map_err(out_of_range)?;
+        self.session
+            .validate()
+            .map_err(|error| out_of_range(error.within("session")))?;
+        self.live
+            .validate()
+            .map_err(|error| out_of_range(error.within("live")))?;
+        self.twin
+            .validate()
+            .map_err(|error| out_of_range(error.within("twin")))?;
         // The homing moves are long single moves: the safety gate passes those only when they are slow, so a
         // faster setting would leave the arm where it stopped instead of at home.
         let slow_feed_mm_min = self.session.safety.slow_feed_mm_min;
@@ -338,12 +434,6 @@ impl Config {
                      {slow_feed_mm_min} (the safety gate refuses faster long moves)"
                 )));
             }
-        }
-        if !(self.twin.reach_tolerance_mm.is_finite() && self.twin.reach_tolerance_mm > 0.0) {
-            return Err(invalid(format!(
-                "twin.reach_tolerance_mm = {} must be positive",
-                self.twin.reach_tolerance_mm
-            )));
         }
         self.demo
             .noise_profile

@@ -1,29 +1,109 @@
 //! Output files that a reader never sees half-written: the text goes to a temporary file in the same folder,
 //! which is then renamed over the target (`tempfile`'s persist), so a crash or a full disk leaves either the old
 //! file or the new one, and no stray partial file.
+//!
+//! What the rename must not replace is written in place instead: an output that is a device, a pipe or a socket
+//! (`/dev/null`, `/dev/stdout`, a FIFO a viewer reads) is opened and written, and a symbolic link is followed, so
+//! the file it points to gets the new text and the link stays. A folder is refused.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-/// Writes `bytes` to `path` atomically.
-///
-/// # Errors
-/// The folder is missing or not writable, or the disk is full; nothing is left behind.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let mut temporary = tempfile::NamedTempFile::new_in(folder_of(path))?;
-    temporary.write_all(bytes)?;
-    temporary.as_file().sync_all()?;
-    temporary.persist(path).map_err(|e| e.error)?;
-    Ok(())
+/// How an output path is written.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum OutputTarget {
+    /// A regular file, or none yet: replaced atomically (this is the path the rename goes to, links followed).
+    Replace(PathBuf),
+    /// A device, pipe or socket: opened and written where it is.
+    InPlace(PathBuf),
 }
 
-/// Fails when [`write_atomically`] could not start writing `path` (its folder is missing or not writable), so that
-/// a command that computes for minutes finds out before it starts. Nothing is left behind.
+/// Where `path` really leads and how it is to be written.
 ///
 /// # Errors
-/// The folder is missing or not writable.
+/// `path` is a folder, or a link that cannot be followed.
+pub fn output_target(path: &Path) -> std::io::Result<OutputTarget> {
+    let resolved = follow_links(path)?;
+    match std::fs::metadata(&resolved) {
+        Ok(meta) if meta.is_dir() => Err(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            format!("{} is a folder, not a file", path.display()),
+        )),
+        Ok(meta) if !meta.is_file() => Ok(OutputTarget::InPlace(resolved)),
+        _ => Ok(OutputTarget::Replace(resolved)),
+    }
+}
+
+/// `path` with every symbolic link along its final component followed (a dangling link leads to where it points).
+fn follow_links(path: &Path) -> std::io::Result<PathBuf> {
+    let mut current = path.to_path_buf();
+    // A loop of links is the operating system's error to report; 40 is Linux's own limit.
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&current) {
+            Ok(meta) if meta.file_type().is_symlink() => {
+                let target = std::fs::read_link(&current)?;
+                current = if target.is_absolute() {
+                    target
+                } else {
+                    folder_of(&current).join(target)
+                };
+            }
+            _ => return Ok(current),
+        }
+    }
+    Err(std::io::Error::other(format!(
+        "{}: too many levels of symbolic links",
+        path.display()
+    )))
+}
+
+/// Writes `bytes` to `path` atomically (or in place, see the module's note).
+///
+/// # Errors
+/// The folder is missing or not writable, the disk is full, or `path` is a folder; nothing is left behind.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    match output_target(path)? {
+        OutputTarget::InPlace(target) => {
+            let mut file = std::fs::OpenOptions::new().write(true).open(target)?;
+            file.write_all(bytes)?;
+            file.flush()
+        }
+        OutputTarget::Replace(target) => {
+            let mut temporary =
+                tempfile::NamedTempFile::new_in(folder_of(&target)).map_err(without_temporary)?;
+            temporary.write_all(bytes)?;
+            temporary.as_file().sync_all()?;
+            temporary
+                .persist(&target)
+                .map_err(|e| without_temporary(e.error))?;
+            Ok(())
+        }
+    }
+}
+
+/// Fails when [`write_atomically`] could not start writing `path` (its folder is missing or not writable, or it
+/// is a folder), so that a command that computes for minutes finds out before it starts. Nothing is left behind;
+/// a device or pipe is not opened (a pipe would wait for its reader).
+///
+/// # Errors
+/// As [`write_atomically`] would fail to start.
 pub fn check_writable(path: &Path) -> std::io::Result<()> {
-    tempfile::NamedTempFile::new_in(folder_of(path)).map(drop)
+    match output_target(path)? {
+        OutputTarget::InPlace(_) => Ok(()),
+        OutputTarget::Replace(target) => tempfile::NamedTempFile::new_in(folder_of(&target))
+            .map(drop)
+            .map_err(without_temporary),
+    }
+}
+
+/// The error without the name of the temporary file (`tempfile` appends `at path "…/.tmpXXXX"`), which the user
+/// never asked for; the caller names the output.
+fn without_temporary(error: std::io::Error) -> std::io::Error {
+    let text = error.to_string();
+    match text.split_once(" at path ") {
+        Some((message, _)) => std::io::Error::new(error.kind(), message.to_string()),
+        None => error,
+    }
 }
 
 /// The folder a temporary file for `path` goes in: its parent, or the current folder for a bare file name.
@@ -32,6 +112,31 @@ fn folder_of(path: &Path) -> &Path {
         Some(parent) if !parent.as_os_str().is_empty() => parent,
         _ => Path::new("."),
     }
+}
+
+/// Whether two paths name the same file (after links), for refusing an output that would overwrite an input.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        // Not both existing: compare what they would be created as.
+        _ => match (follow_links(a), follow_links(b)) {
+            (Ok(a), Ok(b)) => normalise(&a) == normalise(&b),
+            _ => false,
+        },
+    }
+}
+
+/// `path` made absolute against the current folder, with `.` components dropped (no links resolved).
+fn normalise(path: &Path) -> PathBuf {
+    let absolute = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().unwrap_or_default().join(path)
+    };
+    absolute
+        .components()
+        .filter(|c| !matches!(c, std::path::Component::CurDir))
+        .collect()
 }
 
 #[cfg(test)]
@@ -49,8 +154,52 @@ mod tests {
     }
 
     #[test]
-    fn a_missing_folder_is_an_error() {
+    fn a_missing_folder_is_an_error_that_names_no_temporary_file() {
         let dir = tempfile::tempdir().unwrap();
-        assert!(write_atomically(&dir.path().join("no/such/out.json"), b"x").is_err());
+        let error = write_atomically(&dir.path().join("no/such/out.json"), b"x").unwrap_err();
+        assert!(!error.to_string().contains(".tmp"), "{error}");
+        assert!(check_writable(&dir.path().join("no/such/out.json")).is_err());
+    }
+
+    #[test]
+    fn a_link_is_followed_a_device_written_in_place_and_a_folder_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let real = dir.path().join("real.json");
+        let link = dir.path().join("link.json");
+        std::fs::write(&real, b"old").unwrap();
+        std::os::unix::fs::symlink("real.json", &link).unwrap();
+        write_atomically(&link, b"new").unwrap();
+        assert!(
+            std::fs::symlink_metadata(&link)
+                .unwrap()
+                .file_type()
+                .is_symlink()
+        );
+        assert_eq!(std::fs::read(&real).unwrap(), b"new");
+
+        let null = Path::new("/dev/null");
+        write_atomically(null, b"gone").unwrap();
+        check_writable(null).unwrap();
+        let meta = std::fs::metadata(null).unwrap();
+        assert!(!meta.is_file(), "/dev/null must stay a device");
+
+        assert!(write_atomically(dir.path(), b"x").is_err());
+        assert!(check_writable(dir.path()).is_err());
+    }
+
+    #[test]
+    fn the_same_file_is_recognised_through_links_and_spellings() {
+        let dir = tempfile::tempdir().unwrap();
+        let real = dir.path().join("a.json");
+        std::fs::write(&real, b"x").unwrap();
+        let link = dir.path().join("b.json");
+        std::os::unix::fs::symlink(&real, &link).unwrap();
+        assert!(same_file(&real, &link));
+        assert!(same_file(&real, &dir.path().join(".").join("a.json")));
+        assert!(same_file(
+            &dir.path().join("new.json"),
+            &dir.path().join("./new.json")
+        ));
+        assert!(!same_file(&real, &dir.path().join("new.json")));
     }
 }

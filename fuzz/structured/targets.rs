@@ -729,7 +729,7 @@ fn config(input: &[u8]) -> Outcome {
         Ok(parsed) => parsed,
         Err(error) => return shape(error.message()),
     };
-    if let Err(error) = parsed.retarget.validate() {
+    if let Err(error) = parsed.retarget.validate_for(&Kinematics::default()) {
         return shape(&error.to_string());
     }
     let retargeter = Retargeter::new(parsed.retarget.clone(), Kinematics::default());

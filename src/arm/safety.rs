@@ -24,7 +24,9 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::arm::command::{ArmCommand, field};
+use crate::arm::emulator::PlannerSettings;
 use crate::arm::kinematics::{EndEffector, Kinematics};
+use crate::config::OutOfRange;
 
 /// The gate's limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,6 +55,35 @@ impl Default for SafetyLimits {
 }
 
 impl SafetyLimits {
+    /// Every setting in its range (the error names the key within `[session.safety]`); checked as written, before
+    /// [`Self::cover_stream`] widens them.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        OutOfRange::check("max_speed_mm_s", self.max_speed_mm_s, 1.0, 2500.0).map_err(|error| {
+            error.because(
+                "the fastest retarget.max_speed_mm_s, 2000, with the quarter the gate adds to it",
+            )
+        })?;
+        OutOfRange::check("step_slack_mm", self.step_slack_mm, 0.0, 100.0)?;
+        // The firmware reads F as joint degrees per minute and caps every joint at its own speed limit.
+        let firmware_max_feed =
+            PlannerSettings::for_mode(EndEffector::Normal).max_axis_speed_deg_s * 60.0;
+        OutOfRange::check(
+            "max_feed_mm_min",
+            self.max_feed_mm_min,
+            1.0,
+            firmware_max_feed,
+        )
+        .map_err(|error| error.because("the firmware's joint speed limit"))?;
+        OutOfRange::check(
+            "slow_feed_mm_min",
+            self.slow_feed_mm_min,
+            1.0,
+            self.max_feed_mm_min,
+        )
+        .map_err(|error| error.because("at most max_feed_mm_min"))?;
+        Ok(())
+    }
+
     /// Widens the limits so that a stream at `max_speed_mm_s` with ticks of `tick_s` passes (with a quarter more
     /// for flow-control jitter); never narrows them.
     pub fn cover_stream(&mut self, max_speed_mm_s: f64, tick_s: f64) {

@@ -15,6 +15,7 @@ use crate::arm::kinematics::{EndEffector, Kinematics};
 use crate::arm::link::{Sink, SinkError};
 use crate::arm::safety::{SafetyGate, SafetyLimits, SafetyStats, SafetyViolation};
 use crate::arm::stream::{CommandStream, Outgoing, StreamConfig, StreamEvent, StreamStats};
+use crate::config::OutOfRange;
 
 /// Where the arm must report itself after homing, mm (the reference system's check).
 pub const HOME_WINDOW_X_MM: (f64, f64) = (190.0, 210.0);
@@ -52,6 +53,26 @@ impl Default for SessionConfig {
             hello_timeout_s: 3.0,
             safety: SafetyLimits::default(),
         }
+    }
+}
+
+impl SessionConfig {
+    /// Every setting in its range (the error names the key within `[session]`); the homing feedrates are checked
+    /// against the safety gate by the configuration file, which sees both.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.stream
+            .validate()
+            .map_err(|error| error.within("stream"))?;
+        self.safety
+            .validate()
+            .map_err(|error| error.within("safety"))?;
+        OutOfRange::check("motion_timeout_s", self.motion_timeout_s, 5.0, 600.0).map_err(|error| {
+            error.because(
+                "the slow return home after a stop takes seconds; a shorter wait leaves the arm away from home",
+            )
+        })?;
+        OutOfRange::check("hello_timeout_s", self.hello_timeout_s, 0.1, 60.0)?;
+        Ok(())
     }
 }
 

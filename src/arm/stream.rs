@@ -12,6 +12,8 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::arm::command::{ArmCommand, EncodeError, ErrorCode, Reply};
+use crate::arm::emulator::EmulatorConfig;
+use crate::config::OutOfRange;
 
 /// Flow-control settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,6 +48,29 @@ impl Default for StreamConfig {
 }
 
 impl StreamConfig {
+    /// Every setting in its range (the error names the key within `[session.stream]`).
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        // More lines out than the firmware's queue holds wait in its 128-byte serial buffer, where one that does
+        // not fit is lost, and every one of them delays a quick stop.
+        let queue_lines = EmulatorConfig::default().queue_capacity;
+        if !(1..=queue_lines).contains(&self.max_in_flight) {
+            return Err(OutOfRange {
+                key: "max_in_flight".to_string(),
+                value: self.max_in_flight as f64,
+                min: 1.0,
+                max: queue_lines as f64,
+                why: Some("the firmware's command queue holds that many lines"),
+            });
+        }
+        OutOfRange::check("reply_timeout_s", self.reply_timeout_s, 1.5, 60.0).map_err(|error| {
+            error.because("the firmware answers M17 (attach) only after a 1 s pause")
+        })?;
+        OutOfRange::check("busy_backoff_s", self.busy_backoff_s, 0.01, 10.0)?;
+        OutOfRange::check("move_reply_timeout_s", self.move_reply_timeout_s, 0.1, 60.0)?;
+        OutOfRange::check("max_stop_latency_s", self.max_stop_latency_s, 0.01, 5.0)?;
+        Ok(())
+    }
+
     /// The longest a quick stop waits before it stops the arm, s: the firmware queues `M2000` like any line and
     /// reads it only after the lines ahead of it are planned, which the motion of the moves in flight bounds;
     /// the stream keeps that predicted motion within `max_stop_latency_s` (a single longer move excepted, like

@@ -131,6 +131,14 @@ fn model(args: &EstimateArgs, camera: CameraModel) -> anyhow::Result<Box<dyn Fra
 }
 
 pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
+    let input = (args.source.video.as_deref().map(|p| ("--video", p))).or(args
+        .source
+        .images
+        .as_deref()
+        .map(|p| ("--images", p)));
+    let mut outputs = vec![("--out", args.out.as_path())];
+    outputs.extend(args.json.as_deref().map(|p| ("--json", p)));
+    super::exit::distinct_outputs(input.as_slice(), &outputs)?;
     let camera = camera_model(&args)?;
     // Models first: a missing model is reported before any decoding starts.
     let model = model(&args, camera)?;

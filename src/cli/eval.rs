@@ -29,7 +29,7 @@ pub struct EvalArgs {
     #[arg(long, num_args = 1.., conflicts_with_all = ["clips", "tune"])]
     joints: Vec<PathBuf>,
     /// Threads that evaluate clips in parallel (default: one per core).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::count::<usize>)]
     threads: Option<usize>,
     /// Noise profile: train, complex, blazepose or none.
     #[arg(long, default_value = "complex")]
@@ -89,12 +89,34 @@ impl EvalArgs {
 
 /// Runs `esfp eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
-    for path in std::iter::once(&args.json)
-        .chain(&args.markdown)
-        .chain(&args.plot)
-    {
+    let mut outputs = vec![("--json", args.json.as_path())];
+    outputs.extend(args.markdown.as_deref().map(|p| ("--markdown", p)));
+    outputs.extend(args.plot.as_deref().map(|p| ("--plot", p)));
+    let inputs: Vec<(&str, &std::path::Path)> = args
+        .clips
+        .iter()
+        .map(|p| ("--clips", p.as_path()))
+        .chain(args.joints.iter().map(|p| ("--joints", p.as_path())))
+        .collect();
+    super::exit::distinct_outputs(&inputs, &outputs)?;
+    for (_, path) in &outputs {
         super::exit::check_writable(path)?;
     }
+    if let Some(plot) = &args.plot
+        && !plot
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        return Err(super::exit::Classified::new(
+            super::exit::Exit::Usage,
+            format!(
+                "--plot {}: the chart is a PNG; name a .png file",
+                plot.display()
+            ),
+        )
+        .into());
+    }
+
     if let Some(dir) = &args.outputs {
         // Made now and probed, so that a folder that cannot hold the files is found before the evaluation runs.
         std::fs::create_dir_all(dir).with_context(|| super::exit::OutputPath(dir.clone()))?;
@@ -104,8 +126,15 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         return tune(args, method);
     }
     if !args.joints.is_empty() {
+        // Real video has no ground truth: `clean` (in the default list) would only be the raw estimate again.
+        let methods: Vec<String> = args
+            .methods
+            .iter()
+            .filter(|m| m.trim() != "clean")
+            .cloned()
+            .collect();
         let report =
-            benchmark::evaluate_joints(&args.joints, &args.methods, args.seed, args.threads, true)?;
+            benchmark::evaluate_joints(&args.joints, &methods, args.seed, args.threads, true)?;
         super::exit::write_atomically(&args.json, &serde_json::to_string_pretty(&report)?)?;
         let table = report.markdown();
         print!("{table}");

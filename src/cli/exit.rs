@@ -17,8 +17,8 @@ pub enum Exit {
     Success = 0,
     /// Anything not classified below (a bug, an environment problem).
     Failure = 1,
-    /// Command-line usage: clap exits with this code itself, before any subcommand runs.
-    #[allow(dead_code)]
+    /// Command-line usage: clap exits with this code itself, before any subcommand runs; also a command line
+    /// whose outputs would overwrite its inputs.
     Usage = 2,
     /// An input file is missing, empty, of the wrong format or malformed (joints, video, images, BVH, URDF,
     /// configuration, command log).
@@ -179,6 +179,15 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
                 _ => Exit::Failure,
             };
         }
+        // A recording is an output; an address that names no viewer is the user's input.
+        if let Some(record) = cause.downcast_ref::<esfp::record::RecordError>() {
+            use esfp::record::RecordError as R;
+            return match record {
+                R::BadUrl { .. } => Exit::Input,
+                R::Unavailable | R::WriterGone | R::Read { .. } | R::Decode { .. } => Exit::Failure,
+                _ => Exit::Output,
+            };
+        }
         // A smoother name nobody knows is the user's (command line or configuration); a learned model that cannot
         // load is the environment's.
         if let Some(smooth) = cause.downcast_ref::<esfp::smooth::SmoothError>() {
@@ -226,6 +235,33 @@ pub fn code_for(error: &anyhow::Error) -> Exit {
         }
     }
     Exit::Failure
+}
+
+/// Refuses a command line whose outputs would overwrite one of its inputs or each other: each entry is the option
+/// as the user typed it and its path (inputs that are not files, such as a camera, are left out by the caller).
+pub fn distinct_outputs(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> anyhow::Result<()> {
+    for (k, (name, output)) in outputs.iter().enumerate() {
+        let clash = inputs
+            .iter()
+            .map(|(other, path)| (other, path, "the input"))
+            .chain(
+                outputs[..k]
+                    .iter()
+                    .map(|(other, path)| (other, path, "the output")),
+            )
+            .find(|(_, path, _)| esfp::files::same_file(output, path));
+        if let Some((other, _, role)) = clash {
+            return Err(Classified::new(
+                Exit::Usage,
+                format!(
+                    "{name} {} is also {role} {other}: give each output its own file",
+                    output.display()
+                ),
+            )
+            .into());
+        }
+    }
+    Ok(())
 }
 
 /// [`esfp::files::check_writable`]; a failure names the output path.

@@ -248,6 +248,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }),
         spawn: args.spawn,
     };
+    let input_path = match &input {
+        RunInput::Joints(path) => Some(("--joints", path.as_path())),
+        RunInput::Video { path, .. } => Some(("--video", path.as_path())),
+        RunInput::Images(path) => Some(("--images", path.as_path())),
+        _ => None,
+    };
+    let mut outputs = vec![("--log", log_path.as_path())];
+    outputs.extend(args.json.as_deref().map(|json| ("--json", json)));
+    outputs.extend(target.file.as_deref().map(|file| ("--record", file)));
+    super::exit::distinct_outputs(input_path.as_slice(), &outputs)?;
+    // The summary is written after the run: a place it cannot go is found before the arm moves.
+    if let Some(json) = &args.json {
+        super::exit::check_writable(json)?;
+    }
     let recorder = if target.is_empty() {
         None
     } else {

@@ -34,17 +34,20 @@ pub struct SmoothArgs {
 }
 
 pub fn run(args: &SmoothArgs) -> Result<()> {
-    for output in std::iter::once(&args.out).chain(&args.json) {
+    let mut outputs = vec![("--out", args.out.as_path())];
+    outputs.extend(args.json.as_deref().map(|json| ("--json", json)));
+    super::exit::distinct_outputs(&[("--joints", args.joints.as_path())], &outputs)?;
+    for (_, output) in &outputs {
         super::exit::check_writable(output)?;
     }
     let name = match &args.smoother {
         Some(name) => name.clone(),
         None => esfp::config::Config::load(args.config.as_deref())?.smoother,
     };
-    if name == "none" {
+    if matches!(name.as_str(), "none" | "noisy" | "identity" | "clean") {
         return Err(Classified::new(
             Exit::Input,
-            "the smoother `none` would write the input unchanged; name a smoother with --smoother",
+            format!("the smoother `{name}` would write the input unchanged; name a smoother with --smoother"),
         )
         .into());
     }

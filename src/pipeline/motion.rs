@@ -148,10 +148,13 @@ impl Motion {
     }
 }
 
-/// The frame rate the frames' times give, when they give one.
+/// The frame rate the frames' times give, when they give one: none above the rate a file may state, since times
+/// that close together are stamps of something else, not of frames.
 pub(crate) fn infer_fps(frames: &[EstimatedFrame]) -> Option<f64> {
     let first = frames.first()?.time_s;
     let last = frames.last()?.time_s;
     let span = last - first;
-    (frames.len() > 1 && span.is_finite() && span > 0.0).then(|| (frames.len() - 1) as f64 / span)
+    (frames.len() > 1 && span.is_finite() && span > 0.0)
+        .then(|| (frames.len() - 1) as f64 / span)
+        .filter(|fps| *fps <= joints_file::MAX_FPS)
 }

@@ -28,6 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::arm::kinematics::{EndEffector, Kinematics};
 use crate::arm::session::{Session, SessionError};
+use crate::config::OutOfRange;
 use crate::estimate::EstimateError;
 use crate::pipeline::{
     HumanFrame, Motion, Playback, RunConfig, RunSummary, TickReport, TrackingSample,
@@ -55,6 +56,16 @@ impl Default for LiveConfig {
             stall_stop_s: 3.0,
             lost_person_s: 5.0,
         }
+    }
+}
+
+impl LiveConfig {
+    /// Every setting in its range (the error names the key within `[live]`).
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        OutOfRange::check("stall_ms", self.stall_ms, 50.0, 60_000.0)?;
+        OutOfRange::check("stall_stop_s", self.stall_stop_s, 0.1, 600.0)?;
+        OutOfRange::check("lost_person_s", self.lost_person_s, 0.1, 3600.0)?;
+        Ok(())
     }
 }
 

@@ -44,6 +44,15 @@ use crate::arm::kinematics::Kinematics;
 use crate::pipeline::TickReport;
 use crate::skeleton::{JOINT_COUNT, Pose};
 
+/// ` PATH`, or nothing for a recording without a file (a viewer's).
+fn named(path: &Path) -> String {
+    if path.as_os_str().is_empty() {
+        String::new()
+    } else {
+        format!(" {}", path.display())
+    }
+}
+
 /// Where `--record` writes when no file is named: `recordings/<stem>.rrd`.
 pub fn default_recording_path(stem: &str) -> PathBuf {
     PathBuf::from("recordings").join(format!("{stem}.rrd"))
@@ -88,7 +97,7 @@ pub enum RecordError {
         source: sdk::RecordingStreamError,
     },
     /// Flushing the recording's destinations at the end of the run failed.
-    #[error("flushing the recording {} failed: {message}", path.display())]
+    #[error("flushing the recording{} failed: {message}", named(path))]
     Flush {
         /// The recording file (empty when the recording has none).
         path: PathBuf,
@@ -98,6 +107,15 @@ pub enum RecordError {
     /// The recording target names no file, no viewer or server to connect to and no viewer to spawn.
     #[error("a recording needs a destination: a file, --connect or --spawn")]
     NoDestination,
+    /// `--connect` names no viewer or server the SDK can stream to.
+    #[error(
+        "`{url}` is not the address of a rerun viewer or server (expected e.g. {})",
+        RecordTarget::DEFAULT_URL
+    )]
+    BadUrl {
+        /// The address as given.
+        url: String,
+    },
     /// The writer thread panicked or ended without handing back its result.
     #[error("the recording's writer thread stopped unexpectedly")]
     WriterGone,
@@ -347,6 +365,11 @@ impl Recorder {
                 path: parent.to_path_buf(),
                 source,
             })?;
+        }
+        if let Some(url) = &target.connect
+            && url.parse::<sdk::external::re_uri::RedapUri>().is_err()
+        {
+            return Err(RecordError::BadUrl { url: url.clone() });
         }
         let builder = sdk::RecordingStreamBuilder::new("esfp")
             .recording_name(settings.name.clone())

@@ -41,6 +41,9 @@ const fn rgb(r: u8, g: u8, b: u8) -> Color {
     Color(Rgba32::from_rgb(r, g, b))
 }
 
+/// How long the end of a recording waits for its destinations to take everything.
+const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
 struct Writer {
     stream: RecordingStream,
     settings: RecorderSettings,
@@ -75,13 +78,22 @@ pub(super) fn run(
             outcome = writer.log_event(event);
         }
     }
+    // A viewer or server that never answers would hold the flush (and the stream's own drop, which flushes again
+    // without a limit) for ever, and the run with it, after the arm is long home: wait a bounded time, and on
+    // failure leave the stream's threads to the process's exit instead of joining them.
     let flushed = writer
         .stream
-        .flush_blocking()
+        .flush_with_timeout(FLUSH_TIMEOUT)
         .map_err(|error| RecordError::Flush {
             path: path.to_path_buf(),
-            message: error.to_string(),
+            message: format!(
+                "{error} (the viewer or server did not take the recording within {} s)",
+                FLUSH_TIMEOUT.as_secs()
+            ),
         });
+    if flushed.is_err() {
+        std::mem::forget(writer.stream);
+    }
     outcome?;
     flushed?;
     Ok(Finished {

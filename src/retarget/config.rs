@@ -6,6 +6,8 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::reach::ReachableSet;
+use super::workspace::FitLimits;
 use crate::skeleton::joint;
 
 /// Which of the performer's arms drives the robot.
@@ -342,6 +344,9 @@ pub enum ConfigError {
 /// Highest command rate the arm's serial link and planner keep up with (the reference system's 60 Hz).
 pub const MAX_COMMAND_RATE_HZ: f64 = 60.0;
 
+/// Largest magnitude of an entry of `calibration.robot_from_human`'s matrix.
+const MAX_MATRIX_ENTRY: f64 = 10.0;
+
 fn check_range(key: &'static str, value: f64, min: f64, max: f64) -> Result<(), ConfigError> {
     // Written so that NaN fails too.
     if value >= min && value <= max {
@@ -468,12 +473,39 @@ impl RetargetConfig {
                 reason: "it has a non-finite entry",
             });
         }
+        // A rotation's entries lie in [-1, 1]; the bound leaves room for a scaled mounting, while an entry far
+        // beyond it would throw the mapped wrist out of any workspace.
+        if matrix.iter().any(|value| value.abs() > MAX_MATRIX_ENTRY) {
+            return Err(ConfigError::BadMatrix {
+                reason: "it has an entry outside [-10, 10] (a rotation's entries lie in [-1, 1])",
+            });
+        }
         if matrix.determinant().abs() < 1e-6 {
             return Err(ConfigError::BadMatrix {
                 reason: "it is singular (determinant near 0)",
             });
         }
         Ok(())
+    }
+
+    /// [`Self::validate`], and for the `workspace` mapping the fit of its ellipsoid inside `reach` (what
+    /// [`super::Retargeter::new`] fits), so that settings which leave the mapping no room, such as a tool height
+    /// floor above the arm's reach, are refused with the other settings.
+    pub fn validate_for<R: ReachableSet + ?Sized>(&self, reach: &R) -> Result<(), ConfigError> {
+        self.validate()?;
+        if self.mapping == MappingMode::Workspace {
+            reach.workspace(&Vector3::from(self.home_in_robot_mm), self.fit_limits())?;
+        }
+        Ok(())
+    }
+
+    /// What the `workspace` mapping's fit must keep.
+    pub fn fit_limits(&self) -> FitLimits {
+        FitLimits {
+            margin_mm: self.boundary_margin_mm,
+            floor_mm: self.min_tool_height_mm,
+            max_axis_ratio: self.max_axis_ratio,
+        }
     }
 
     /// Seconds between commands.

@@ -269,8 +269,8 @@ fn unwritable_outputs_are_named_and_leave_no_partial_file() {
         error_line(&stderr).contains("/proc/esfp-summary.json"),
         "{stderr}"
     );
-    // The command log of the run itself is complete (renamed into place), and nothing half-written is left.
-    assert!(dir.path().join("run.gcode").exists());
+    // The summary's place is checked before the arm moves: no run, so no command log either.
+    assert!(!dir.path().join("run.gcode").exists());
     // An evaluation checks every output before it computes: a bad second output leaves no first one behind.
     let (code, stderr) = esfp(
         &[
@@ -292,6 +292,11 @@ fn unwritable_outputs_are_named_and_leave_no_partial_file() {
         "{stderr}"
     );
     assert!(!dir.path().join("eval.json").exists());
+    let (code, _) = esfp(
+        &["run", "--joints", "demo.json", "--log", "run.gcode"],
+        dir.path(),
+    );
+    assert_eq!(code, 0);
     let (code, stderr) = esfp(
         &[
             "twin",
@@ -478,4 +483,88 @@ fn a_port_that_vanishes_mid_run_ends_with_a_clear_message() {
     assert!(not_stop <= 2, "{after:?}");
     assert!(after.iter().any(|l| l.contains(" M2000")), "{after:?}");
     crate::util::no_partial_files(dir.path());
+}
+
+#[test]
+fn outputs_never_overwrite_inputs_and_devices_and_links_survive() {
+    let dir = tempfile::tempdir().unwrap();
+    demo_joints(&dir.path().join("demo.json"), 0.5, true);
+    let before = std::fs::read(dir.path().join("demo.json")).unwrap();
+    for args in [
+        &["run", "--joints", "demo.json", "--json", "demo.json"][..],
+        &[
+            "run",
+            "--joints",
+            "demo.json",
+            "--json",
+            "a.out",
+            "--log",
+            "./a.out",
+        ][..],
+        &["smooth", "--joints", "demo.json", "--out", "demo.json"][..],
+        &[
+            "smooth",
+            "--joints",
+            "demo.json",
+            "--out",
+            "s.json",
+            "--json",
+            "s.json",
+        ][..],
+        &[
+            "eval",
+            "--joints",
+            "demo.json",
+            "--methods",
+            "savgol",
+            "--json",
+            "demo.json",
+        ][..],
+    ] {
+        let (code, stderr) = esfp(args, dir.path());
+        assert_eq!(code, 2, "{args:?}");
+        assert!(
+            error_line(&stderr).contains("give each output its own file"),
+            "{stderr}"
+        );
+    }
+    assert_eq!(std::fs::read(dir.path().join("demo.json")).unwrap(), before);
+
+    // A summary sent to a device is written into it (the device stays one); a link keeps pointing at its file,
+    // which gets the output; a folder is refused as an output.
+    let (code, _) = esfp(
+        &[
+            "run",
+            "--joints",
+            "demo.json",
+            "--json",
+            "/dev/null",
+            "--log",
+            "link.gcode",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, 0);
+    assert!(!std::fs::metadata("/dev/null").unwrap().is_file());
+    std::fs::write(dir.path().join("real.json"), b"old").unwrap();
+    std::os::unix::fs::symlink("real.json", dir.path().join("link.json")).unwrap();
+    let (code, _) = esfp(
+        &["smooth", "--joints", "demo.json", "--out", "link.json"],
+        dir.path(),
+    );
+    assert_eq!(code, 0);
+    let link = std::fs::symlink_metadata(dir.path().join("link.json")).unwrap();
+    assert!(link.file_type().is_symlink());
+    assert!(
+        std::fs::read_to_string(dir.path().join("real.json"))
+            .unwrap()
+            .contains("esfp-joints")
+    );
+    std::fs::create_dir(dir.path().join("folder")).unwrap();
+    let (code, stderr) = esfp(
+        &["run", "--joints", "demo.json", "--log", "folder"],
+        dir.path(),
+    );
+    assert_eq!(code, OUTPUT);
+    assert!(error_line(&stderr).contains("is a folder"), "{stderr}");
 }
