@@ -54,7 +54,7 @@ pub struct RunArgs {
     #[command(flatten)]
     pub frames: crate::cli::run_frames::FrameInputArgs,
     /// Also drive the real arm on this serial port (115200 baud), e.g. /dev/ttyACM0; the twin keeps mirroring.
-    #[arg(long, value_name = "PORT")]
+    #[arg(long, value_name = "PORT", value_parser = clap::builder::NonEmptyStringValueParser::new())]
     pub real: Option<String>,
     /// Write the run summary as JSON.
     #[arg(long, value_name = "OUT.json")]

@@ -164,7 +164,16 @@ impl VideoSource {
         // failure that matters reaches the user as an error or warning of ours instead.
         ffmpeg_next::util::log::set_level(ffmpeg_next::util::log::Level::Fatal);
         if !path.is_file() {
-            return Err(open_error("no such file".into()));
+            return Err(open_error(
+                if path.is_dir() {
+                    "a folder, not a video (--images reads a folder of pictures)"
+                } else if path.exists() {
+                    "not a regular file"
+                } else {
+                    "no such file"
+                }
+                .into(),
+            ));
         }
         let input = ffmpeg_next::format::input(&path).map_err(|e| open_error(e.to_string()))?;
         let stream = input
