@@ -57,6 +57,72 @@ fn follow_links(path: &Path) -> std::io::Result<PathBuf> {
     )))
 }
 
+/// `<path>.partial`, beside the final file (a rename within one directory is atomic).
+pub fn partial_path(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".partial");
+    PathBuf::from(name)
+}
+
+/// An output written as a stream (a joint file, a command log) that appears under its name only when complete:
+/// it is written to [`partial_path`] of the target and renamed by [`PartialFile::finish`]; dropped unfinished, the
+/// partial file is removed, so a run killed half-way never leaves a file that looks complete. A device or pipe is
+/// written in place and never removed ([`output_target`]).
+#[derive(Debug)]
+pub struct PartialFile {
+    /// Where the output ends up: the path with links followed.
+    target: PathBuf,
+    /// What is being written: the partial file, or the target itself when it is written in place.
+    writing: PathBuf,
+    finished: bool,
+}
+
+impl PartialFile {
+    /// Opens the output for `path` and returns it with the file to write into.
+    ///
+    /// # Errors
+    /// `path` is a folder, or the partial file or the device cannot be opened.
+    pub fn create(path: &Path) -> std::io::Result<(Self, std::fs::File)> {
+        let (target, writing, file) = match output_target(path)? {
+            OutputTarget::Replace(target) => {
+                let writing = partial_path(&target);
+                let file = std::fs::File::create(&writing)?;
+                (target, writing, file)
+            }
+            OutputTarget::InPlace(target) => {
+                let file = std::fs::OpenOptions::new().write(true).open(&target)?;
+                (target.clone(), target, file)
+            }
+        };
+        let partial = PartialFile {
+            target,
+            writing,
+            finished: false,
+        };
+        Ok((partial, file))
+    }
+
+    /// Puts the written file under its name (the caller has flushed it); a second call does nothing.
+    ///
+    /// # Errors
+    /// The rename failed.
+    pub fn finish(&mut self) -> std::io::Result<()> {
+        if !self.finished && self.writing != self.target {
+            std::fs::rename(&self.writing, &self.target)?;
+        }
+        self.finished = true;
+        Ok(())
+    }
+}
+
+impl Drop for PartialFile {
+    fn drop(&mut self) {
+        if !self.finished && self.writing != self.target {
+            let _ = std::fs::remove_file(&self.writing);
+        }
+    }
+}
+
 /// Writes `bytes` to `path` atomically (or in place, see the module's note).
 ///
 /// # Errors

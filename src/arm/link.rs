@@ -454,55 +454,25 @@ impl Sink for SerialSink {
 /// `t=<seconds> <line> ; <comment>`.
 pub struct RecorderSink {
     path: PathBuf,
-    /// Where the log ends up: `path` with links followed.
-    target: PathBuf,
     /// The log is written to `<path>.partial` and renamed by `finish`, so a run killed half-way never leaves a
-    /// log that looks complete; one dropped without `finish` (it never started) leaves nothing.
-    partial_path: PathBuf,
+    /// log that looks complete; one dropped without `finish` (it never started) leaves nothing
+    /// (`crate::files::PartialFile`: a link followed, a device or pipe written in place, a folder refused).
+    partial: crate::files::PartialFile,
     writer: BufWriter<File>,
-    finished: bool,
-}
-
-impl Drop for RecorderSink {
-    fn drop(&mut self) {
-        // A device or pipe written in place is its own "partial" file, and never removed.
-        if !self.finished && self.partial_path != self.target {
-            let _ = std::fs::remove_file(&self.partial_path);
-        }
-    }
 }
 
 impl RecorderSink {
-    /// Starts a log for `path`, written to `<path>.partial` until [`Sink::finish`] renames it; a link is followed,
-    /// a device or pipe written in place, a folder refused (`crate::files::output_target`).
+    /// Starts a log for `path`, written to `<path>.partial` until [`Sink::finish`] renames it.
     pub fn create(path: &Path) -> Result<Self, SinkError> {
-        let log_error = |source| SinkError::Log {
-            path: path.to_path_buf(),
-            source,
-        };
-        let (target, partial_path, file) =
-            match crate::files::output_target(path).map_err(log_error)? {
-                crate::files::OutputTarget::Replace(target) => {
-                    let mut partial = target.as_os_str().to_owned();
-                    partial.push(".partial");
-                    let partial_path = PathBuf::from(partial);
-                    let file = File::create(&partial_path).map_err(log_error)?;
-                    (target, partial_path, file)
-                }
-                crate::files::OutputTarget::InPlace(target) => {
-                    let file = std::fs::OpenOptions::new()
-                        .write(true)
-                        .open(&target)
-                        .map_err(log_error)?;
-                    (target.clone(), target, file)
-                }
-            };
+        let (partial, file) =
+            crate::files::PartialFile::create(path).map_err(|source| SinkError::Log {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Ok(RecorderSink {
             path: path.to_path_buf(),
-            target,
-            partial_path,
+            partial,
             writer: BufWriter::new(file),
-            finished: false,
         })
     }
 
@@ -549,14 +519,7 @@ impl Sink for RecorderSink {
 
     fn finish(&mut self) -> Result<(), SinkError> {
         self.writer.flush().map_err(|error| self.log_error(error))?;
-        if !self.finished {
-            if self.partial_path != self.target {
-                std::fs::rename(&self.partial_path, &self.target)
-                    .map_err(|error| self.log_error(error))?;
-            }
-            self.finished = true;
-        }
-        Ok(())
+        self.partial.finish().map_err(|error| self.log_error(error))
     }
 }
 

@@ -11,6 +11,9 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{EstimateError, EstimatedFrame, Estimator, EstimatorStats, PoseEstimate};
+use crate::files::PartialFile;
+#[cfg(test)]
+use crate::files::partial_path;
 use crate::skeleton::{JOINT_COUNT, JOINT_NAMES, Pose};
 
 /// The `format` tag of a JSON joint file.
@@ -251,31 +254,12 @@ fn csv_columns() -> Vec<String> {
 /// Writes a joint file frame by frame (a long video never has to sit in memory).
 pub struct JointsWriter {
     path: PathBuf,
-    /// Where the file ends up: `path` with links followed.
-    target: PathBuf,
     /// Frames go to `<path>.partial` until `finish` renames it, so a run that stops half-way never leaves a
-    /// file that looks complete.
-    partial_path: PathBuf,
+    /// file that looks complete (a link followed, a device written in place: `crate::files::PartialFile`).
+    partial: PartialFile,
     format: Format,
     out: BufWriter<File>,
     frames_written: u64,
-    finished: bool,
-}
-
-/// `<path>.partial`, beside the final file (a rename within one directory is atomic).
-pub fn partial_path(path: &Path) -> PathBuf {
-    let mut name = path.as_os_str().to_owned();
-    name.push(".partial");
-    PathBuf::from(name)
-}
-
-impl Drop for JointsWriter {
-    fn drop(&mut self) {
-        // A device or pipe written in place is never removed.
-        if !self.finished && self.partial_path != self.target {
-            let _ = std::fs::remove_file(&self.partial_path);
-        }
-    }
 }
 
 impl JointsWriter {
@@ -283,30 +267,13 @@ impl JointsWriter {
     pub fn create(path: impl AsRef<Path>, meta: &JointsMeta) -> Result<Self, JointsFileError> {
         let path = path.as_ref().to_path_buf();
         let format = format_of(&path)?;
-        // A link is followed and a device or pipe written in place, a folder refused (crate::files).
-        let (target, partial_path, file) =
-            match crate::files::output_target(&path).map_err(|e| io_error(&path, e))? {
-                crate::files::OutputTarget::Replace(target) => {
-                    let partial_path = partial_path(&target);
-                    let file = File::create(&partial_path).map_err(|e| io_error(&path, e))?;
-                    (target, partial_path, file)
-                }
-                crate::files::OutputTarget::InPlace(target) => {
-                    let file = std::fs::OpenOptions::new()
-                        .write(true)
-                        .open(&target)
-                        .map_err(|e| io_error(&path, e))?;
-                    (target.clone(), target, file)
-                }
-            };
+        let (partial, file) = PartialFile::create(&path).map_err(|e| io_error(&path, e))?;
         let mut writer = Self {
             path,
-            target,
-            partial_path,
+            partial,
             format,
             out: BufWriter::new(file),
             frames_written: 0,
-            finished: false,
         };
         writer.header(meta)?;
         Ok(writer)
@@ -356,7 +323,7 @@ impl JointsWriter {
     /// (the partial file is removed); dropping the frame or its covariance would hide the bug and lose data the
     /// retargeter's gates rely on.
     pub fn write_frame(&mut self, frame: &EstimatedFrame) -> Result<(), JointsFileError> {
-        self.check_writable(frame)?;
+        self.check_finite(frame)?;
         let result = match self.format {
             Format::Json => {
                 let text = serde_json::to_string(&json_frame(frame))
@@ -392,7 +359,7 @@ impl JointsWriter {
         result.map_err(|e| io_error(&self.path, e))
     }
 
-    fn check_writable(&self, frame: &EstimatedFrame) -> Result<(), JointsFileError> {
+    fn check_finite(&self, frame: &EstimatedFrame) -> Result<(), JointsFileError> {
         let field = format!("frames[{}]", self.frames_written);
         let refuse = |name: String, message: &str| Err(schema(&self.path, name, message));
         if !frame.time_s.is_finite() {
@@ -460,12 +427,7 @@ impl JointsWriter {
             writeln!(self.out, "\n]}}").map_err(|e| io_error(&self.path, e))?;
         }
         self.out.flush().map_err(|e| io_error(&self.path, e))?;
-        if self.partial_path != self.target {
-            std::fs::rename(&self.partial_path, &self.target)
-                .map_err(|e| io_error(&self.path, e))?;
-        }
-        self.finished = true;
-        Ok(())
+        self.partial.finish().map_err(|e| io_error(&self.path, e))
     }
 }
 

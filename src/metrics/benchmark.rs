@@ -967,8 +967,7 @@ pub fn evaluate_joints(
         for (_, smoother) in methods.iter_mut() {
             let started = Instant::now();
             // At the file's rate, as a run would smooth it (a faster file is resampled: smooth::rate).
-            let (out, _) =
-                smooth::rate::smooth_clip_at(smoother.as_mut(), &stretch.frames, stretch.fps);
+            let out = smooth::rate::smooth_clip_at(smoother.as_mut(), &stretch.frames, stretch.fps);
             let seconds = started.elapsed().as_secs_f64();
             let predicted: Vec<Pose> = out.iter().map(|f| f.pose).collect();
             let mut sums = GtFreeSums::default();

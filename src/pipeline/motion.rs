@@ -6,7 +6,7 @@ use std::path::Path;
 use nalgebra::Matrix3;
 
 use crate::estimate::EstimatedFrame;
-use crate::estimate::joints_file;
+use crate::estimate::joints_file::{self, JointsFile};
 use crate::pipeline::PipelineError;
 use crate::retarget::ArmObservation;
 use crate::skeleton::{JOINT_COUNT, Pose};
@@ -67,23 +67,6 @@ pub struct Motion {
 }
 
 impl Motion {
-    /// Joints in the camera frame (a joint file) → the human frame.
-    pub fn from_camera_frames(fps: f64, frames: impl IntoIterator<Item = Option<Pose>>) -> Self {
-        let rotation = human_from_camera();
-        Motion {
-            fps,
-            frames: frames
-                .into_iter()
-                .map(|pose| {
-                    pose.map(|joints_in_camera| HumanFrame {
-                        joints_in_human: joints_in_camera.map(|j| rotation * j),
-                        covariance_in_human_m2: None,
-                    })
-                })
-                .collect(),
-        }
-    }
-
     /// Reads a joint file (`esfp estimate`'s or `esfp smooth`'s output, camera frame) into a motion in the human
     /// frame, with the covariances a smoothed file carries.
     pub fn from_joints_file(path: &Path) -> Result<Self, PipelineError> {
@@ -93,12 +76,9 @@ impl Motion {
                 path: path.to_path_buf(),
             });
         }
-        let fps = match file.meta.fps {
-            Some(fps) if fps.is_finite() && fps > 0.0 => fps,
-            _ => infer_fps(&file.frames).ok_or_else(|| PipelineError::NoFrameRate {
-                path: path.to_path_buf(),
-            })?,
-        };
+        let fps = frame_rate(&file).ok_or_else(|| PipelineError::NoFrameRate {
+            path: path.to_path_buf(),
+        })?;
         let rotation = human_from_camera();
         Ok(Motion {
             fps,
@@ -148,9 +128,17 @@ impl Motion {
     }
 }
 
+/// A joint file's frame rate: the one it states, else the one its frame times give.
+pub fn frame_rate(file: &JointsFile) -> Option<f64> {
+    file.meta
+        .fps
+        .filter(|f| f.is_finite() && *f > 0.0)
+        .or_else(|| infer_fps(&file.frames))
+}
+
 /// The frame rate the frames' times give, when they give one: none above the rate a file may state, since times
 /// that close together are stamps of something else, not of frames.
-pub(crate) fn infer_fps(frames: &[EstimatedFrame]) -> Option<f64> {
+fn infer_fps(frames: &[EstimatedFrame]) -> Option<f64> {
     let first = frames.first()?.time_s;
     let last = frames.last()?.time_s;
     let span = last - first;

@@ -21,7 +21,7 @@ use crate::estimate::joints_file::{JointsFile, JointsMeta};
 use crate::estimate::{EstimatedFrame, PoseEstimate};
 use crate::pipeline::human_from_camera;
 use crate::skeleton::{JOINT_COUNT, Pose};
-use crate::smooth::rate::{resamples, smooth_clip_at};
+use crate::smooth::rate::{described_at, smooth_clip_at};
 use crate::smooth::{SmoothedFrame, Smoother, WHOLE_STREAM};
 
 /// Why a joint file could not be smoothed.
@@ -71,15 +71,10 @@ pub fn smooth_joints<'a>(
     smoother: &mut (dyn Smoother + 'a),
 ) -> Result<(JointsFile, SmoothSummary), SmoothFileError> {
     // No rate known: the frames as they come.
-    let fps = file
-        .meta
-        .fps
-        .filter(|f| f.is_finite() && *f > 0.0)
-        .or_else(|| crate::pipeline::motion::infer_fps(&file.frames))
-        .unwrap_or(crate::motion::TARGET_FPS);
+    let fps = crate::pipeline::motion::frame_rate(file).unwrap_or(crate::motion::TARGET_FPS);
     let human_from_camera = human_from_camera();
     let camera_from_human = human_from_camera.transpose();
-    let mut setting = smoother.name();
+    let (setting, lookahead) = described_at(smoother, fps);
     let mut frames: Vec<EstimatedFrame> = file.frames.clone();
     let mut stretches = 0;
     let mut frames_with_pose = 0;
@@ -99,9 +94,8 @@ pub fn smooth_joints<'a>(
             .map(|p| p.joints_in_camera.map(|j| human_from_camera * j))
             .collect();
         let started = Instant::now();
-        let (smoothed, described) = smooth_clip_at(smoother, &joints_in_human, fps);
+        let smoothed = smooth_clip_at(smoother, &joints_in_human, fps);
         seconds += started.elapsed().as_secs_f64();
-        setting = described;
         if smoothed.len() != joints_in_human.len()
             || smoothed
                 .iter()
@@ -128,11 +122,6 @@ pub fn smooth_joints<'a>(
             frames: frames.len(),
         });
     }
-    let lookahead = if resamples(fps) {
-        crate::smooth::rate::AtModelRate::new(&mut *smoother, fps).lookahead_frames()
-    } else {
-        smoother.lookahead_frames()
-    };
     let summary = SmoothSummary {
         frames: frames.len(),
         frames_with_pose,

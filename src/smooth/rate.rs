@@ -40,19 +40,26 @@ pub fn for_source_rate(inner: Box<dyn Smoother>, source_fps: f64) -> Box<dyn Smo
     }
 }
 
-/// [`crate::smooth::smooth_clip`] for a clip of `source_fps`, through [`AtModelRate`] where [`resamples`] says so;
-/// also returns the setting as a report names it.
+/// [`crate::smooth::smooth_clip`] for a clip of `source_fps`, through [`AtModelRate`] where [`resamples`] says so.
 pub fn smooth_clip_at<'a>(
     smoother: &mut (dyn Smoother + 'a),
     frames: &[Pose],
     source_fps: f64,
-) -> (Vec<SmoothedFrame>, String) {
+) -> Vec<SmoothedFrame> {
     if resamples(source_fps) {
-        let mut wrapped = AtModelRate::new(smoother, source_fps);
-        let out = super::smooth_clip(&mut wrapped, frames);
-        (out, wrapped.name())
+        super::smooth_clip(&mut AtModelRate::new(smoother, source_fps), frames)
     } else {
-        (super::smooth_clip(smoother, frames), smoother.name())
+        super::smooth_clip(smoother, frames)
+    }
+}
+
+/// The setting and the look-ahead (source frames) of `smoother` as [`smooth_clip_at`] runs it at `source_fps`.
+pub fn described_at<'a>(smoother: &mut (dyn Smoother + 'a), source_fps: f64) -> (String, usize) {
+    if resamples(source_fps) {
+        let wrapped = AtModelRate::new(smoother, source_fps);
+        (wrapped.name(), wrapped.lookahead_frames())
+    } else {
+        (smoother.name(), smoother.lookahead_frames())
     }
 }
 
