@@ -2,8 +2,9 @@
 //!
 //! The same session drives the twin alone (simulated clock, as fast as the CPU allows) and the real arm with the
 //! twin mirroring every line (wall clock). Start-up: query firmware, API version and device id (P2203–P2205),
-//! mode 0, attach, wrist centred, home, and check that the arm reports home. End (normal, Ctrl-C or error):
-//! drop what is queued, quick stop (M2000), return home slowly, and report what was sent and refused.
+//! mode 0, attach, wrist centred, home, and check that the arm reports home; nothing after the firmware query goes
+//! out until it is answered like a uArm. End (normal, Ctrl-C or error): drop what is queued, quick stop (M2000),
+//! return home slowly, and report what was sent and refused; a device never identified gets no stop at all.
 
 use std::time::{Duration, Instant};
 
@@ -87,12 +88,12 @@ pub enum SessionError {
     #[error("a command could not be encoded: {0}")]
     Encode(#[from] EncodeError),
     /// The device does not answer like a uArm Swift Pro.
-    #[error("{device} does not answer like a uArm Swift Pro: {detail}")]
+    #[error("{device} does not answer like a uArm Swift Pro: {reason}")]
     NotAUarm {
         /// The device, as its sink describes itself.
         device: String,
         /// What it answered, or that it stayed silent.
-        detail: String,
+        reason: NotAUarmReason,
     },
     /// After homing, the arm reports a position outside the home window.
     #[error(
@@ -129,6 +130,17 @@ pub enum SessionError {
         /// The timeout, s.
         timeout_s: f64,
     },
+    /// An earlier line's fault stopped the sending, so this command is not sent (or its answer not read): waiting
+    /// out its timeout would only end in a message about a line the device may never have seen.
+    #[error("{device}: gave up on `{command}`, since {fault} had stopped the sending")]
+    Halted {
+        /// The device, as its sink describes itself.
+        device: String,
+        /// The command's G-code, without id.
+        command: String,
+        /// The fault that stopped the sending.
+        fault: String,
+    },
     /// The arm did not come to rest within the motion timeout.
     #[error("{device} kept moving for more than {timeout_s} s")]
     StillMoving {
@@ -145,6 +157,82 @@ pub enum SessionError {
         /// What the gate found.
         violation: SafetyViolation,
     },
+}
+
+/// What a uArm Swift Pro's port is told to check when the device on it does not identify itself.
+const CHECK_THE_PORT: &str =
+    "check that this is the port of a uArm Swift Pro and that the arm is switched on";
+
+/// Why a device is not taken for a uArm Swift Pro.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum NotAUarmReason {
+    /// Nothing came back to the identification query.
+    #[error(
+        "sent `{query}` (firmware version query) and got no answer within {timeout_s} s; {CHECK_THE_PORT}"
+    )]
+    Silent {
+        /// The query, without id.
+        query: String,
+        /// How long it waited, s.
+        timeout_s: f64,
+    },
+    /// Lines came back to the identification query, none of them a uArm reply.
+    #[error(
+        "sent `{query}` (firmware version query) and got no uArm reply within {timeout_s} s, only {count} \
+         other line(s), the first `{first}`; {CHECK_THE_PORT}"
+    )]
+    Foreign {
+        /// The query, without id.
+        query: String,
+        /// How long it waited, s.
+        timeout_s: f64,
+        /// How many lines came.
+        count: usize,
+        /// The first of them, shortened and with control characters escaped.
+        first: String,
+    },
+    /// The identification query was answered, but not with `ok`.
+    #[error(
+        "`{query}` (firmware version query) was answered {answer}, not `ok V<version>`; {CHECK_THE_PORT}"
+    )]
+    Refused {
+        /// The query, without id.
+        query: String,
+        /// What came instead of the `ok`.
+        answer: String,
+    },
+    /// After homing, the position query was answered with something that is not a position.
+    #[error("`P2220` (position) answered `{answer}`, not `X.. Y.. Z..`")]
+    NoPosition {
+        /// The answer's payload.
+        answer: String,
+    },
+}
+
+/// The lines a request heard that were not its answer (banners, reports, noise), counted with the first kept.
+#[derive(Debug, Default)]
+struct Overheard {
+    count: usize,
+    first: Option<String>,
+}
+
+impl Overheard {
+    /// Longest part of a heard line a message quotes, characters.
+    const QUOTE_CHARS: usize = 60;
+
+    fn note(&mut self, line: &str) {
+        self.count += 1;
+        if self.first.is_none() {
+            // A line from an unknown device may hold any bytes: escaped, so the message stays one readable line.
+            let mut quoted: String = line.chars().flat_map(char::escape_debug).collect();
+            if let Some((cut, _)) = quoted.char_indices().nth(Self::QUOTE_CHARS) {
+                quoted.truncate(cut);
+                quoted.push('…');
+            }
+            self.first = Some(quoted);
+        }
+    }
 }
 
 /// The clock the session and the pipeline share.
@@ -240,6 +328,9 @@ pub struct StopReport {
     pub returned_home: bool,
     /// Problems during the stop (it goes on after each).
     pub problems: Vec<String>,
+    /// Why nothing at all was sent to stop the device, when that was the right thing to do.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skipped: Option<String>,
 }
 
 /// Pause after homing on a simulated clock, s.
@@ -268,6 +359,11 @@ pub struct Session {
     /// Set by the first fault (see [`is_fault`]): from then on nothing is sent until [`Self::stop`], since the
     /// arm's state is unknown and a line after a missing answer could be one more move into trouble.
     faulted: bool,
+    /// Set by [`Self::stop`] while it runs: the stop is what follows a fault, so a line from before it that fails
+    /// meanwhile must not hold back the quick stop and the way home.
+    stopping: bool,
+    /// Set by [`Self::start`] when the device did not identify itself as a uArm: only the query went out.
+    unidentified: bool,
 }
 
 impl Session {
@@ -301,6 +397,8 @@ impl Session {
             stop_latency_s: None,
             streaming_max_tool_speed_mm_s: None,
             faulted: false,
+            stopping: false,
+            unidentified: false,
         }
     }
 
@@ -454,7 +552,7 @@ impl Session {
                 self.record(now, &event);
                 new_events.push(event);
             }
-            if new_events.iter().any(is_fault) {
+            if !self.stopping && new_events.iter().any(is_fault) {
                 self.faulted = true;
             }
             if self.faulted {
@@ -493,7 +591,7 @@ impl Session {
                 new_events.push(event);
             }
             // After a fault nothing more goes out until the caller's safe stop ([`Self::stop`]).
-            if new_events.iter().any(is_fault) {
+            if !self.stopping && new_events.iter().any(is_fault) {
                 self.faulted = true;
                 return Ok(new_events);
             }
@@ -557,13 +655,31 @@ impl Session {
         command: &ArmCommand,
         timeout_s: f64,
     ) -> Result<StreamEvent, SessionError> {
+        self.request_overhearing(command, timeout_s, &mut Overheard::default())
+    }
+
+    /// `request`, noting in `overheard` the lines that came meanwhile and answer nothing in flight.
+    fn request_overhearing(
+        &mut self,
+        command: &ArmCommand,
+        timeout_s: f64,
+        overheard: &mut Overheard,
+    ) -> Result<StreamEvent, SessionError> {
         let encoded = command.to_gcode()?;
         let body = encoded.as_str();
         self.stream.submit_with_timeout(command, timeout_s)?;
         let started = self.clock.now_s();
         let started_wall = Instant::now();
+        let mut other_fault = None;
         loop {
             for event in self.pump(Duration::from_millis(20))? {
+                match &event {
+                    StreamEvent::Other { line } | StreamEvent::Stray { line } => {
+                        overheard.note(line)
+                    }
+                    StreamEvent::Position { .. } => overheard.note("@3 (a position report)"),
+                    _ => {}
+                }
                 let answered = match &event {
                     StreamEvent::Acked { command, .. }
                     | StreamEvent::Rejected { command, .. }
@@ -580,6 +696,19 @@ impl Session {
                     }
                     return Ok(event);
                 }
+                if is_fault(&event) && other_fault.is_none() {
+                    other_fault = Some(describe_fault(&event));
+                }
+            }
+            // After another line's fault the stream sends and reads nothing more until the stop, so this answer
+            // cannot come: say so now instead of waiting out the timeout of a line that may never have left.
+            if self.faulted {
+                self.stream.clear_queue();
+                return Err(SessionError::Halted {
+                    device: self.device(),
+                    command: body.to_string(),
+                    fault: other_fault.unwrap_or_else(|| "an earlier fault".to_string()),
+                });
             }
             let now = self.clock.now_s();
             if self.waited_s(started, started_wall) > timeout_s {
@@ -643,23 +772,7 @@ impl Session {
 
     /// Start-up: identify the device, mode 0, attach, centre the wrist, go home and check it got there.
     pub fn start(&mut self) -> Result<ArmIdentity, SessionError> {
-        let hello = self.config.hello_timeout_s;
-        let firmware = match self.request(&ArmCommand::QueryDevice(DeviceInfo::Firmware), hello) {
-            Ok(StreamEvent::Acked { payload, .. }) => payload,
-            Ok(other) => {
-                return Err(SessionError::NotAUarm {
-                    device: self.device(),
-                    detail: format!("P2203 (firmware version) got {}", describe_event(&other)),
-                });
-            }
-            Err(SessionError::NoAnswer { .. }) => {
-                return Err(SessionError::NotAUarm {
-                    device: self.device(),
-                    detail: format!("no answer to P2203 (firmware version) within {hello} s"),
-                });
-            }
-            Err(other) => return Err(other),
-        };
+        let firmware = self.identify()?;
         let timeout = self.config.stream.reply_timeout_s;
         let api_version = self.ask(&ArmCommand::QueryDevice(DeviceInfo::Api), timeout)?;
         let device_id = self.ask(&ArmCommand::QueryDevice(DeviceInfo::UniqueId), timeout)?;
@@ -683,7 +796,9 @@ impl Session {
         let reported = self.ask(&ArmCommand::QueryPosition, timeout)?;
         let [x, y, z] = parse_xyz(&reported).ok_or_else(|| SessionError::NotAUarm {
             device: self.device(),
-            detail: format!("P2220 (position) answered `{reported}`, not `X.. Y.. Z..`"),
+            reason: NotAUarmReason::NoPosition {
+                answer: reported.clone(),
+            },
         })?;
         let inside = |v: f64, (lo, hi): (f64, f64)| v > lo && v < hi;
         if !(inside(x, HOME_WINDOW_X_MM)
@@ -730,6 +845,53 @@ impl Session {
         Ok(self.info.clone())
     }
 
+    /// The first line of the start-up, and the only one before the device is known to be a uArm: the firmware
+    /// version query (`P2203`), waited for `hello_timeout_s`. Returns the version. Until it is answered `ok`
+    /// nothing that moves an arm goes out, whatever is on the port.
+    fn identify(&mut self) -> Result<String, SessionError> {
+        let hello = self.config.hello_timeout_s;
+        let query = ArmCommand::QueryDevice(DeviceInfo::Firmware);
+        let query_text = query.to_gcode()?;
+        let mut overheard = Overheard::default();
+        let answer = self.request_overhearing(&query, hello, &mut overheard);
+        let reason = match answer {
+            Ok(StreamEvent::Acked { payload, .. }) => return Ok(payload),
+            // The stream gives a line up after its own timeout (the same `hello`), the request a moment later:
+            // whichever came first, the device stayed silent or said only what a uArm would not.
+            Ok(StreamEvent::TimedOut { .. }) | Err(SessionError::NoAnswer { .. }) => {
+                match overheard.first {
+                    None => NotAUarmReason::Silent {
+                        query: query_text,
+                        timeout_s: hello,
+                    },
+                    Some(first) => NotAUarmReason::Foreign {
+                        query: query_text,
+                        timeout_s: hello,
+                        count: overheard.count,
+                        first,
+                    },
+                }
+            }
+            Ok(other) => NotAUarmReason::Refused {
+                query: query_text,
+                answer: describe_event(&other),
+            },
+            Err(SessionError::Halted { fault, .. }) => NotAUarmReason::Refused {
+                query: query_text,
+                answer: fault,
+            },
+            Err(other) => {
+                self.unidentified = true;
+                return Err(other);
+            }
+        };
+        self.unidentified = true;
+        Err(SessionError::NotAUarm {
+            device: self.device(),
+            reason,
+        })
+    }
+
     /// Whether a fault stopped the sending (until [`Self::stop`]).
     pub fn is_faulted(&self) -> bool {
         self.faulted
@@ -755,8 +917,31 @@ impl Session {
         self.primary.is_simulated()
     }
 
-    /// The safe stop: drop queued targets, quick stop, home slowly. Never fails; problems are reported.
+    /// The safe stop: drop queued targets, quick stop, home slowly. Never fails; problems are reported. A device
+    /// that [`Self::start`] could not identify gets nothing (see [`StopReport::skipped`]).
     pub fn stop(&mut self) -> StopReport {
+        if self.unidentified {
+            // Only the identification query went to this device, nothing that moves an arm: there is nothing to
+            // stop, even on a uArm too slow to answer in time. A device that is no uArm may read M2000 as
+            // anything, or (silent) leave it unanswered for one more reply timeout, and the way home after it is
+            // a move, which an unknown device must never get.
+            return StopReport {
+                dropped_queued: self.stream.clear_queue(),
+                skipped: Some(format!(
+                    "{} was not identified as a uArm and got nothing that moves an arm, so nothing was sent to \
+                     stop it",
+                    self.device()
+                )),
+                ..StopReport::default()
+            };
+        }
+        self.stopping = true;
+        let report = self.safe_stop();
+        self.stopping = false;
+        report
+    }
+
+    fn safe_stop(&mut self) -> StopReport {
         // The stop is what a fault leaves to send: the quick stop and the slow way home.
         self.faulted = false;
         if self.streaming_max_tool_speed_mm_s.is_none() {
@@ -778,9 +963,16 @@ impl Session {
                     _ => self.waited_s(stop_from_s, stop_from_wall),
                 });
             }
-            Ok(other) => report
-                .problems
-                .push(format!("M2000 (quick stop): {}", describe_event(&other))),
+            Ok(other) => {
+                report
+                    .problems
+                    .push(format!("M2000 (quick stop): {}", describe_event(&other)));
+                if is_fault(&other) {
+                    // Unanswered or refused: the device is not taking lines, and the move home would only wait
+                    // out the motion timeout behind it.
+                    return report;
+                }
+            }
             Err(error) => {
                 report.problems.push(format!("M2000 (quick stop): {error}"));
                 // A device that cannot take the quick stop cannot take a move home either.
@@ -846,6 +1038,20 @@ pub fn is_fault(event: &StreamEvent) -> bool {
     )
 }
 
+/// A fault as a message names it: the command it answered, when it answered one.
+fn describe_fault(event: &StreamEvent) -> String {
+    match event {
+        StreamEvent::Acked { command, .. }
+        | StreamEvent::Rejected { command, .. }
+        | StreamEvent::Busy { command, .. }
+        | StreamEvent::Failed { command, .. }
+        | StreamEvent::TimedOut { command, .. } => {
+            format!("`{command}` getting {}", describe_event(event))
+        }
+        other => format!("the answer {}", describe_event(other)),
+    }
+}
+
 /// A short human description of an answer.
 pub fn describe_event(event: &StreamEvent) -> String {
     match event {
@@ -876,5 +1082,17 @@ mod tests {
         // Line noise before a field must not split a multi-byte character.
         assert_eq!(parse_xyz("\u{fffd}0 X1 Y2 Z3"), Some([1.0, 2.0, 3.0]));
         assert_eq!(parse_xyz("\u{e9}X1"), None);
+    }
+
+    #[test]
+    fn overheard_lines_are_counted_and_the_first_quoted_on_one_line() {
+        let mut overheard = Overheard::default();
+        overheard.note(&format!("\0noise\r{}", "x".repeat(100)));
+        overheard.note("second");
+        assert_eq!(overheard.count, 2);
+        let first = overheard.first.unwrap_or_default();
+        assert!(first.starts_with("\\0noise\\r"), "{first}");
+        assert_eq!(first.chars().count(), Overheard::QUOTE_CHARS + 1);
+        assert!(first.ends_with('…'), "{first}");
     }
 }

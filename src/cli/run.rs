@@ -382,16 +382,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         );
     }
     let stop = &summary.stop;
-    tracing::info!(
-        "stop: {} queued target(s) dropped, quick stop {}, returned home {}",
-        stop.dropped_queued,
-        if stop.quick_stop_sent {
-            "sent"
-        } else {
-            "NOT sent"
-        },
-        if stop.returned_home { "yes" } else { "no" }
-    );
+    if let Some(why) = &stop.skipped {
+        tracing::info!("stop: {why}");
+    } else {
+        tracing::info!(
+            "stop: {} queued target(s) dropped, quick stop {}, returned home {}",
+            stop.dropped_queued,
+            if stop.quick_stop_sent {
+                "sent"
+            } else {
+                "NOT sent"
+            },
+            if stop.returned_home { "yes" } else { "no" }
+        );
+    }
     for problem in &stop.problems {
         tracing::warn!("stop: {problem}");
     }

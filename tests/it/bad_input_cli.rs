@@ -407,6 +407,92 @@ fn a_busy_serial_port_is_reported_busy() {
     assert!(line.contains(&name) && line.contains("busy"), "{line}");
 }
 
+/// `esfp run --real` against a pseudo-terminal whose far side never answers (`reply: None`) or answers every read
+/// with `reply`: the exit code, standard error, how long the run took and the command log.
+fn run_against_an_unknown_device(reply: Option<&'static [u8]>) -> (i32, String, Duration, String) {
+    use std::io::{Read, Write};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let dir = tempfile::tempdir().unwrap();
+    demo_joints(&dir.path().join("demo.json"), 0.5, true);
+    let (mut master, slave) = serialport::TTYPort::pair().unwrap();
+    let name = serialport::SerialPort::name(&slave).unwrap();
+    drop(slave);
+    serialport::SerialPort::set_timeout(&mut master, Duration::from_millis(5)).unwrap();
+    let done = std::sync::Arc::new(AtomicBool::new(false));
+    let far_done = done.clone();
+    // The far side keeps the pty open (a closed one would read as a disconnect, not as silence).
+    let far = std::thread::spawn(move || {
+        let mut buffer = [0_u8; 256];
+        while !far_done.load(Ordering::SeqCst) {
+            let got_bytes = master.read(&mut buffer).is_ok_and(|count| count > 0);
+            if let (true, Some(reply)) = (got_bytes, reply) {
+                let _ = master.write_all(reply);
+            }
+        }
+    });
+    let started = std::time::Instant::now();
+    let (code, stderr) = esfp(
+        &[
+            "run",
+            "--joints",
+            "demo.json",
+            "--real",
+            &name,
+            "--log",
+            "run.gcode",
+        ],
+        dir.path(),
+    );
+    let elapsed = started.elapsed();
+    done.store(true, Ordering::SeqCst);
+    far.join().unwrap();
+    let log = std::fs::read_to_string(dir.path().join("run.gcode")).unwrap_or_default();
+    crate::util::no_partial_files(dir.path());
+    (code, stderr, elapsed, log)
+}
+
+/// Only the identification query went out: nothing that moves an arm, and no stop for a device never identified.
+fn assert_only_the_query_was_sent(log: &str) {
+    let sent: Vec<&str> = log.lines().collect();
+    assert_eq!(sent.len(), 1, "{log}");
+    assert!(sent[0].contains("#1 P2203"), "{log}");
+}
+
+#[test]
+fn a_silent_serial_device_is_named_within_the_hello_timeout() {
+    let (code, stderr, elapsed, log) = run_against_an_unknown_device(None);
+    assert_eq!(code, DEVICE, "{stderr}");
+    let line = error_line(&stderr);
+    assert!(
+        line.contains("does not answer like a uArm Swift Pro")
+            && line.contains("`P2203`")
+            && line.contains("no answer within 3 s")
+            && line.contains("check that this is the port of a uArm Swift Pro"),
+        "{line}"
+    );
+    // The motion timeout (20 s) never comes into it: a moment past the 3 s hello timeout, with room for a slow CI.
+    assert!(elapsed < Duration::from_secs(15), "took {elapsed:?}");
+    assert!(!stderr.contains("G0"), "{stderr}");
+    assert_only_the_query_was_sent(&log);
+}
+
+#[test]
+fn a_device_that_answers_garbage_is_not_taken_for_a_uarm() {
+    let (code, stderr, elapsed, log) =
+        run_against_an_unknown_device(Some(b"\x00READY> \xff modem at your service\r\n"));
+    assert_eq!(code, DEVICE, "{stderr}");
+    let line = error_line(&stderr);
+    assert!(
+        line.contains("does not answer like a uArm Swift Pro")
+            && line.contains("no uArm reply")
+            && line.contains("READY>")
+            && line.contains("check that this is the port of a uArm Swift Pro"),
+        "{line}"
+    );
+    assert!(elapsed < Duration::from_secs(15), "took {elapsed:?}");
+    assert_only_the_query_was_sent(&log);
+}
+
 #[test]
 fn a_port_that_vanishes_mid_run_ends_with_a_clear_message() {
     use std::io::{Read, Write};
