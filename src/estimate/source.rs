@@ -98,7 +98,9 @@ pub trait FrameSource {
     /// buffer in `frame.rgb` is reused (resized as needed).
     fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError>;
 
-    /// Total frame count when the container states it (for progress bars); `None` for cameras and unknown lengths.
+    /// Total frame count when the container states it (for progress bars, and the truncation warning when fewer
+    /// frames decode); for a Matroska/WebM file that ends before its declared end, the count its declared length
+    /// implies. `None` for cameras and unknown lengths.
     fn frame_count_hint(&self) -> Option<u64> {
         None
     }
@@ -190,7 +192,10 @@ impl VideoSource {
         let rate = stream.avg_frame_rate();
         let fps = (rate.denominator() != 0 && rate.numerator() > 0)
             .then(|| f64::from(rate.numerator()) / f64::from(rate.denominator()));
-        let frame_count = u64::try_from(stream.frames()).ok().filter(|&n| n > 0);
+        let frame_count = u64::try_from(stream.frames())
+            .ok()
+            .filter(|&n| n > 0)
+            .or_else(|| matroska_cut_short_count(&path, &input, &stream, fps));
         let mut context =
             ffmpeg_next::codec::context::Context::from_parameters(stream.parameters())
                 .map_err(|e| open_error(e.to_string()))?;
@@ -332,6 +337,158 @@ impl VideoSource {
     }
 }
 
+/// The frame count a Matroska/WebM file would have had, when it ends before the end its Segment declares (a cut or
+/// unfinished download); `None` for a complete file or another container. Matroska states no frame count, and
+/// matroskadec reports a cut file as a plain end of file, so without this a truncated MKV decodes its head silently.
+/// A complete file gets no estimate: a length from duration × rate can exceed the true count (variable frame rate,
+/// rounded durations) and would warn about a file that is whole.
+fn matroska_cut_short_count(
+    path: &Path,
+    input: &ffmpeg_next::format::context::Input,
+    stream: &ffmpeg_next::format::stream::Stream,
+    fps: Option<f64>,
+) -> Option<u64> {
+    let format = input.format();
+    if !format
+        .name()
+        .split(',')
+        .any(|name| name == "matroska" || name == "webm")
+    {
+        return None;
+    }
+    if !matroska_ends_early(path) {
+        return None;
+    }
+    let tags: Vec<(String, String)> = stream
+        .metadata()
+        .iter()
+        .map(|(key, value)| (key.to_owned(), value.to_owned()))
+        .collect();
+    // mkvmerge's statistics tags state the count outright.
+    if let Some(count) = tag(&tags, "NUMBER_OF_FRAMES")
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .filter(|&n| n > 0)
+    {
+        return Some(count);
+    }
+    let fps = fps.filter(|f| f.is_finite() && *f > 0.0)?;
+    // The track's own length (FFmpeg's muxer writes it per track) before the Segment's, which also covers an audio
+    // track that runs longer than the picture.
+    let end_s = tag(&tags, "DURATION")
+        .and_then(parse_tag_duration)
+        .or_else(|| {
+            let duration = input.duration();
+            (duration > 0 && duration != ffmpeg_next::ffi::AV_NOPTS_VALUE)
+                .then(|| duration as f64 / f64::from(ffmpeg_next::ffi::AV_TIME_BASE))
+        })?;
+    let time_base = stream.time_base();
+    let start_s = if stream.start_time() != ffmpeg_next::ffi::AV_NOPTS_VALUE
+        && time_base.denominator() != 0
+    {
+        stream.start_time() as f64 * f64::from(time_base.numerator())
+            / f64::from(time_base.denominator())
+    } else {
+        0.0
+    };
+    // Rounded down: a millisecond-rounded length may not overstate the count and name frames that never existed.
+    let count = ((end_s - start_s) * fps + 1e-6).floor();
+    (count.is_finite() && count >= 1.0).then_some(count as u64)
+}
+
+/// A Matroska tag's value; FFmpeg appends `-<language>` to the name of a tag that has one.
+fn tag<'a>(tags: &'a [(String, String)], name: &str) -> Option<&'a str> {
+    tags.iter()
+        .find(|(key, _)| {
+            key.strip_prefix(name)
+                .is_some_and(|rest| rest.is_empty() || rest.starts_with('-'))
+        })
+        .map(|(_, value)| value.as_str())
+}
+
+/// A Matroska `DURATION` tag (`HH:MM:SS.fraction`) in seconds.
+fn parse_tag_duration(text: &str) -> Option<f64> {
+    let mut parts = text.trim().split(':');
+    let (hours, minutes, seconds) = (parts.next()?, parts.next()?, parts.next()?);
+    if parts.next().is_some() {
+        return None;
+    }
+    let seconds = hours.parse::<u32>().ok()? as f64 * 3600.0
+        + minutes.parse::<u32>().ok()? as f64 * 60.0
+        + seconds.parse::<f64>().ok()?;
+    (seconds.is_finite() && seconds > 0.0).then_some(seconds)
+}
+
+/// Whether the file is shorter than its Matroska Segment declares. A muxer that could seek back (FFmpeg, mkvmerge
+/// writing a file) fills in the Segment's size when it finishes, so a complete file is never shorter; a live stream
+/// leaves the size unknown, and then nothing can be told.
+fn matroska_ends_early(path: &Path) -> bool {
+    use std::io::Read;
+    let Ok(file) = std::fs::File::open(path) else {
+        return false;
+    };
+    let Ok(length) = file.metadata().map(|m| m.len()) else {
+        return false;
+    };
+    // The EBML header is a few dozen bytes; the Segment's size follows it.
+    let mut head = Vec::with_capacity(4096);
+    if file.take(4096).read_to_end(&mut head).is_err() {
+        return false;
+    }
+    matroska_segment_end(&head).is_some_and(|end| length < end)
+}
+
+/// The byte offset where the Segment of a Matroska file ends, from the file's first bytes; `None` when its size is
+/// unknown or the bytes are not Matroska.
+fn matroska_segment_end(head: &[u8]) -> Option<u64> {
+    const EBML: u32 = 0x1A45_DFA3;
+    const SEGMENT: u32 = 0x1853_8067;
+    const VOID: u32 = 0xEC;
+    let mut at = 0usize;
+    loop {
+        let (id, id_len) = ebml_id(head.get(at..)?)?;
+        let (size, size_len) = ebml_size(head.get(at + id_len..)?)?;
+        let data = at + id_len + size_len;
+        match id {
+            SEGMENT if at > 0 => return (data as u64).checked_add(size?),
+            EBML if at == 0 => {}
+            VOID if at > 0 => {}
+            _ => return None,
+        }
+        at = data.checked_add(usize::try_from(size?).ok()?)?;
+    }
+}
+
+/// An EBML element ID (its length marker kept, as the specification writes IDs) and its length in bytes.
+fn ebml_id(bytes: &[u8]) -> Option<(u32, usize)> {
+    let first = *bytes.first()?;
+    let len = first.leading_zeros() as usize + 1;
+    if len > 4 {
+        return None;
+    }
+    let id = bytes
+        .get(..len)?
+        .iter()
+        .fold(0u32, |id, &b| (id << 8) | u32::from(b));
+    Some((id, len))
+}
+
+/// An EBML element's data size (`None` inside when it is "unknown", all value bits set) and its length in bytes.
+fn ebml_size(bytes: &[u8]) -> Option<(Option<u64>, usize)> {
+    let first = *bytes.first()?;
+    let len = first.leading_zeros() as usize + 1;
+    if len > 8 {
+        return None;
+    }
+    let value_bits = 7 * len;
+    let marker_free = u64::from(first) & (0xFF >> len);
+    let value = bytes
+        .get(1..len)?
+        .iter()
+        .fold(marker_free, |v, &b| (v << 8) | u64::from(b));
+    let unknown = value == (1u64 << value_bits) - 1;
+    Some(((!unknown).then_some(value), len))
+}
+
 /// Tells swscale the stream's YUV matrix and range. Without this it assumes BT.601 limited range, which shifts HD
 /// (BT.709) colours by a few grey levels; the ffmpeg command line does set them, and the reference fixture is
 /// decoded by it.
@@ -369,7 +526,21 @@ fn apply_colorspace(
 
 impl FrameSource for VideoSource {
     fn next_frame(&mut self, frame: &mut Frame) -> Result<bool, SourceError> {
-        if self.decoder_drained || !self.receive_picture()? {
+        if self.decoder_drained {
+            return Ok(false);
+        }
+        if !self.receive_picture()? {
+            // `esfp estimate` compares its own count with the hint; `esfp run` and other library users only learn
+            // of a cut-short file here. Printed only where a tracing subscriber is installed (not by `estimate`).
+            if let Some(announced) = self.frame_count
+                && self.next_index < announced
+            {
+                tracing::warn!(
+                    "{}: announces {announced} frames but only {} could be decoded (truncated or damaged file?)",
+                    self.path.display(),
+                    self.next_index
+                );
+            }
             return Ok(false);
         }
         self.convert_into(frame)?;
@@ -707,6 +878,52 @@ mod tests {
         // JPEG is lossy: near, not equal.
         assert!(seen[2].2.abs_diff(30) <= 2);
         assert!(!source.next_frame(&mut frame).unwrap(), "stays finished");
+    }
+
+    /// The first bytes FFmpeg writes for a WebM file: the EBML header (DocType "webm"), then the Segment's ID and
+    /// its 8-byte size.
+    fn webm_head(segment_size: [u8; 8]) -> Vec<u8> {
+        let mut head = vec![
+            0x1A, 0x45, 0xDF, 0xA3, 0x9F, 0x42, 0x86, 0x81, 0x01, 0x42, 0xF7, 0x81, 0x01, 0x42,
+            0xF2, 0x81, 0x04, 0x42, 0xF3, 0x81, 0x08, 0x42, 0x82, 0x84, b'w', b'e', b'b', b'm',
+            0x42, 0x87, 0x81, 0x02, 0x42, 0x85, 0x81, 0x02, 0x18, 0x53, 0x80, 0x67,
+        ];
+        head.extend(segment_size);
+        head.extend([0x11, 0x4D, 0x9B, 0x74]);
+        head
+    }
+
+    #[test]
+    fn the_matroska_segment_end_comes_from_the_head_of_the_file() {
+        // 0x769E bytes of Segment after the 48 bytes of header: a complete file is 30,414 bytes long.
+        let sized = webm_head([0x01, 0, 0, 0, 0, 0, 0x76, 0x9E]);
+        assert_eq!(matroska_segment_end(&sized), Some(48 + 0x769E));
+        // A live stream's Segment has the reserved "unknown" size: nothing to compare with.
+        let live = webm_head([0x01, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF]);
+        assert_eq!(matroska_segment_end(&live), None);
+        // A Void element between the header and the Segment is skipped.
+        let mut padded = sized[..36].to_vec();
+        padded.extend([0xEC, 0x82, 0, 0]);
+        padded.extend(&sized[36..]);
+        assert_eq!(matroska_segment_end(&padded), Some(52 + 0x769E));
+        // Not Matroska, or cut inside the header.
+        assert_eq!(matroska_segment_end(b"\0\0\0\x20ftypisom"), None);
+        assert_eq!(matroska_segment_end(&sized[..30]), None);
+        assert_eq!(matroska_segment_end(&[]), None);
+    }
+
+    #[test]
+    fn matroska_duration_tags_read_as_seconds() {
+        assert_eq!(parse_tag_duration("00:00:17.184000000"), Some(17.184));
+        assert_eq!(parse_tag_duration("01:02:03.5"), Some(3723.5));
+        assert_eq!(parse_tag_duration("17.184"), None);
+        assert_eq!(parse_tag_duration("00:00:00.000000000"), None);
+        let tags = vec![
+            ("DURATION-eng".to_owned(), "00:00:01.000000000".to_owned()),
+            ("NUMBER_OF_FRAMES_X".to_owned(), "9".to_owned()),
+        ];
+        assert_eq!(tag(&tags, "DURATION"), Some("00:00:01.000000000"));
+        assert_eq!(tag(&tags, "NUMBER_OF_FRAMES"), None);
     }
 
     #[test]

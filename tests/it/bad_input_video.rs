@@ -1,6 +1,7 @@
-//! Bad-input matrix, the video side (`esfp estimate`): a missing or empty video, a truncated video, frames with
-//! no person, two people side by side (one pose per frame; tracking stays on the person it had), an unwritable
-//! joint file. Needs the BlazePose models of scripts/setup and ../shared/data/video; skips loudly without them.
+//! Bad-input matrix, the video side (`esfp estimate`): a missing or empty video, a truncated video (MP4, and
+//! Matroska/WebM remuxed or encoded by the ffmpeg command line), frames with no person, two people side by side (one
+//! pose per frame; tracking stays on the person it had), an unwritable joint file. Needs the BlazePose models of
+//! scripts/setup and ../shared/data/video; skips loudly without them.
 use std::path::Path;
 use std::process::Command;
 
@@ -76,6 +77,131 @@ fn a_truncated_video_gives_the_frames_that_decode_or_a_clear_refusal() {
         assert!(stderr.contains("cut.mp4"), "{stderr}");
         assert!(!dir.path().join("cut.json").exists());
     }
+    crate::util::no_partial_files(dir.path());
+}
+
+/// Makes `out` with the ffmpeg command line; `false` (after a loud skip) where it is not installed.
+fn ffmpeg(args: &[&str], out: &Path) -> bool {
+    let made = Command::new("ffmpeg")
+        .args(["-v", "error", "-y"])
+        .args(args)
+        .arg(out)
+        .status();
+    match made {
+        Ok(status) => {
+            assert!(status.success(), "ffmpeg could not make {}", out.display());
+            true
+        }
+        Err(error) => {
+            crate::util::skip(&format!(
+                "the ffmpeg command line is not available ({error}); it makes the Matroska files"
+            ));
+            false
+        }
+    }
+}
+
+/// Writes the first half of `file`'s bytes next to it as `cut_<name>`: a download that stopped mid-way.
+fn cut_in_half(file: &Path) -> std::path::PathBuf {
+    let bytes = std::fs::read(file).unwrap();
+    let name = file.file_name().unwrap().to_string_lossy();
+    let cut = file.with_file_name(format!("cut_{name}"));
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    cut
+}
+
+#[test]
+fn a_truncated_matroska_video_warns_like_a_truncated_mp4_and_a_complete_one_does_not() {
+    if !ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Matroska states no frame count (an MP4 does): the warning must come from the file ending before its
+    // declared end. 120 frames of the clip keep the test short; the remux is the clip's own H.264, not re-encoded.
+    let mkv = dir.path().join("taiji.mkv");
+    if !ffmpeg(
+        &["-i", VIDEO, "-map", "0:v", "-c", "copy", "-frames:v", "120"],
+        &mkv,
+    ) {
+        return;
+    }
+    let (code, stderr) = estimate(&["--video", "taiji.mkv", "--out", "full.json"], dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        !stderr.contains("could be decoded"),
+        "a warning for a complete file: {stderr}"
+    );
+    let full = esfp::estimate::joints_file::read(dir.path().join("full.json")).unwrap();
+    assert_eq!(full.frames.len(), 120);
+
+    cut_in_half(&mkv);
+    let (code, stderr) = estimate(
+        &["--video", "cut_taiji.mkv", "--out", "cut.json"],
+        dir.path(),
+    );
+    assert_eq!(code, 0, "{stderr}");
+    let cut = esfp::estimate::joints_file::read(dir.path().join("cut.json")).unwrap();
+    let decoded = cut.frames.len();
+    assert!(decoded > 0 && decoded < 120, "{decoded} frames");
+    assert!(
+        stderr.contains(&format!(
+            "cut_taiji.mkv announces 120 frames but only {decoded} could be decoded"
+        )),
+        "no truncation warning: {stderr}"
+    );
+
+    // `esfp run` warns too, through its log.
+    let output = Command::new(env!("CARGO_BIN_EXE_esfp"))
+        .args([
+            "run",
+            "--video",
+            "cut_taiji.mkv",
+            "--log",
+            "run.gcode",
+            "--quiet",
+        ])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("cut_taiji.mkv: announces 120 frames but only"),
+        "no truncation warning from run: {stderr}"
+    );
+
+    // WebM is Matroska too; a 3-s test pattern at 10 frames/s has no person, so both runs end with exit code 3,
+    // after the warning for the cut one only.
+    let webm = dir.path().join("pattern.webm");
+    if !ffmpeg(
+        &[
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc=size=320x240:rate=10:duration=3",
+            "-c:v",
+            "libvpx",
+            "-b:v",
+            "200k",
+        ],
+        &webm,
+    ) {
+        return;
+    }
+    let (code, stderr) = estimate(&["--video", "pattern.webm", "--out", "p.json"], dir.path());
+    assert_eq!(code, 3, "{stderr}");
+    assert!(stderr.contains("in any of the 30 frames"), "{stderr}");
+    assert!(!stderr.contains("could be decoded"), "{stderr}");
+    cut_in_half(&webm);
+    let (code, stderr) = estimate(
+        &["--video", "cut_pattern.webm", "--out", "p.json"],
+        dir.path(),
+    );
+    assert_eq!(code, 3, "{stderr}");
+    assert!(
+        stderr.contains("cut_pattern.webm announces 30 frames but only"),
+        "no truncation warning: {stderr}"
+    );
     crate::util::no_partial_files(dir.path());
 }
 
