@@ -135,8 +135,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
             file.flush()
         }
         OutputTarget::Replace(target) => {
-            let mut temporary =
-                tempfile::NamedTempFile::new_in(folder_of(&target)).map_err(without_temporary)?;
+            let mut temporary = temporary_in(folder_of(&target)).map_err(without_temporary)?;
             temporary.write_all(bytes)?;
             temporary.as_file().sync_all()?;
             temporary
@@ -145,6 +144,19 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
             Ok(())
         }
     }
+}
+
+/// A temporary file in `folder` that becomes an output: created with the permissions a plain `File::create` gives
+/// (0o666 less the umask), not the owner-only 0o600 a temporary file gets by default, so a report or a log is as
+/// readable as any file the user writes.
+fn temporary_in(folder: &Path) -> std::io::Result<tempfile::NamedTempFile> {
+    let mut builder = tempfile::Builder::new();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    builder.tempfile_in(folder)
 }
 
 /// Fails when [`write_atomically`] could not start writing `path` (its folder is missing or not writable, or it
@@ -156,7 +168,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 pub fn check_writable(path: &Path) -> std::io::Result<()> {
     match output_target(path)? {
         OutputTarget::InPlace(_) => Ok(()),
-        OutputTarget::Replace(target) => tempfile::NamedTempFile::new_in(folder_of(&target))
+        OutputTarget::Replace(target) => temporary_in(folder_of(&target))
             .map(drop)
             .map_err(without_temporary),
     }
@@ -217,6 +229,19 @@ mod tests {
         write_atomically(&path, b"new").unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"new");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn an_output_gets_the_permissions_of_a_file_the_user_creates() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let written = dir.path().join("report.json");
+        write_atomically(&written, b"{}").unwrap();
+        let plain = dir.path().join("plain.json");
+        std::fs::File::create(&plain).unwrap();
+        let mode = |path: &Path| std::fs::metadata(path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&written), mode(&plain));
     }
 
     #[test]
