@@ -9,7 +9,10 @@ estimates (taps summing to one, so it never pulls towards the origin), fitted by
 - on the training split (clips as they are, no drawn bodies), over the same number of noise draws per window:
   what a per-joint temporal filter learns without seeing the clip.
 
-Savitzky-Golay (15, 3), the baseline of `esfp eval`, is computed on the same fresh draws. Every row is measured on
+Savitzky-Golay (15, 3), the baseline of `esfp eval`, is computed on the same fresh draws. Beside each row's MPJPE
+stands its 95th-percentile distance from the raw noisy input (over frames, joints and draws), the measure `esfp eval
+--joints` reports as `raw_deviation_p95_mm` to show over-smoothing on real video, and the same for the ground truth
+itself (a perfect smoother): how far from its input a smoother must stray to remove this profile's noise. Every row is measured on
 the same frames (those with W frames around them inside the clip), so its MPJPE differs a little from `esfp eval`'s,
 which also counts a clip's first and last frames. The noise is training/noise.py's (the Rust profiles' statistics,
 checked by tests/it/hpstm_noise_parity.rs); the filters see the input through the smoother's median of three when
@@ -98,6 +101,16 @@ def mpjpe_mm(estimate: torch.Tensor, clean: torch.Tensor, half: int, margin: int
     return float((part - clean[:, margin : frames - margin].double()).norm(dim=-1).mean() * 1000.0)
 
 
+def p95_deviation_mm(estimate: torch.Tensor, raw: torch.Tensor, half: int, margin: int) -> float:
+    """95th percentile of the per-joint distance from the raw input over frames margin .. F-1-margin (the rank rule
+    of `esfp eval`'s `raw_deviation_p95_mm`)."""
+    frames = raw.shape[1]
+    part = estimate[:, margin - half : frames - margin - half]
+    distances = (part - raw[:, margin : frames - margin].double()).norm(dim=-1).flatten().sort().values
+    rank = min(max(int(np.ceil(len(distances) * 0.95)), 1), len(distances))
+    return float(distances[rank - 1] * 1000.0)
+
+
 def training_segments(split, frames: int, count: int, seed: int) -> torch.Tensor:
     rng = np.random.default_rng(seed)
     long_enough = np.nonzero(split.clip_frames >= frames)[0]
@@ -159,25 +172,34 @@ def main() -> None:
             continue
         truth = clean[None].expand(args.test_draws, -1, -1, -1).contiguous()
         raw, seen = test_noise(truth)
-        rows = {"savgol(15, 3)": mpjpe_mm(filtered(savgol.expand(24, 3, 15), raw), truth, 7, margin),
-                "noisy": mpjpe_mm(raw.double(), truth, 0, margin)}
+        rows, deviations = {}, {}
+
+        def row(name: str, estimate: torch.Tensor, half: int) -> None:
+            rows[name] = mpjpe_mm(estimate, truth, half, margin)
+            deviations[name] = p95_deviation_mm(estimate, raw, half, margin)
+
+        row("savgol(15, 3)", filtered(savgol.expand(24, 3, 15), raw), 7)
+        row("noisy", raw.double(), 0)
+        row("ground truth (a perfect smoother)", truth.double(), 0)
         for taps in args.taps:
             equations = NormalEquations(taps)
             fit_truth = clean[None].expand(args.draws, -1, -1, -1).contiguous()
             for chunk in torch.split(fit_truth, 10):
                 equations.add(fit_noise(chunk)[1], chunk)
-            rows[f"bound: {taps} taps fitted on this clip"] = mpjpe_mm(filtered(equations.solve(), seen), truth,
-                                                                      taps // 2, margin)
+            row(f"bound: {taps} taps fitted on this clip", filtered(equations.solve(), seen), taps // 2)
             if taps in learned:
-                rows[f"{taps} taps fitted on the training split"] = mpjpe_mm(filtered(learned[taps], seen), truth,
-                                                                             taps // 2, margin)
+                row(f"{taps} taps fitted on the training split", filtered(learned[taps], seen), taps // 2)
         base = rows["savgol(15, 3)"]
+        base_deviation = deviations["savgol(15, 3)"]
         result = {"clip": entry["name"], "frames": entry["frames"], "measured_frames": entry["frames"] - 2 * margin,
-                  "mpjpe_mm": rows, "ratio_to_savgol": {k: v / base for k, v in rows.items()}}
+                  "mpjpe_mm": rows, "ratio_to_savgol": {k: v / base for k, v in rows.items()},
+                  "raw_deviation_p95_mm": deviations,
+                  "raw_deviation_p95_over_savgol_mm": {k: v - base_deviation for k, v in deviations.items()}}
         report["clips"].append(result)
         print(f"{entry['name']} ({result['measured_frames']} frames measured):")
         for name, value in rows.items():
-            print(f"  {name:42s} {value:6.2f} mm  {value / base:.3f}x savgol")
+            print(f"  {name:42s} {value:6.2f} mm  {value / base:.3f}x savgol   p95 from raw {deviations[name]:6.2f} mm"
+                  f" (savgol {deviations[name] - base_deviation:+6.2f})")
     report["seconds"] = time.time() - started
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=1))
