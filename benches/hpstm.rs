@@ -1,5 +1,6 @@
 //! Per-frame cost of the learned smoother: streaming (one inference of a 31-frame window per pushed frame, batch 1,
-//! one ONNX Runtime thread) and offline (64 windows per inference), and the steps after the fusion on their own.
+//! one ONNX Runtime thread) and offline (64 windows per inference), and the steps after the fusion on their own
+//! (the layout correction and fallback, the speed bank).
 //! Goal: ≤ 2 ms per frame streaming on one core.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -8,6 +9,7 @@ use esfp::skeleton::{JOINT_COUNT, Pose};
 use esfp::smooth::Smoother;
 use esfp::smooth::hpstm::{FULL_LOOKAHEAD, Hpstm, HpstmConfig, Step};
 use esfp::smooth::savgol::{SavGolConfig, SavitzkyGolay};
+use esfp::smooth::speed_bank::SpeedBank;
 use nalgebra::{Matrix3, Vector3};
 
 /// A standing figure swaying slowly: realistic enough that the canonicalisation and IK see a body.
@@ -91,6 +93,18 @@ fn bench(c: &mut Criterion) {
             let corrected = layout.correct(smoothed, pose);
             t += 1;
             fallback.blend(&corrected, &covariance, pose)
+        })
+    });
+    // The filter bank's estimate of one frame (its speeds and its filter), as the card's bank runs it.
+    let Step::On(bank) = &card_model.config().speed_bank else {
+        panic!("the default model's card switches the speed bank on");
+    };
+    let bank = SpeedBank::load(&bank.path).expect("the card's bank loads");
+    let mut frame = 0i64;
+    steps.bench_function("speed_bank", |b| {
+        b.iter(|| {
+            frame += 1;
+            bank.estimate(frame, |g| input[g.rem_euclid(input.len() as i64) as usize])
         })
     });
     steps.finish();

@@ -384,7 +384,7 @@ impl Config {
             .validate_for(&Kinematics::new(EndEffector::Normal))
             .map_err(|error| invalid(format!("[retarget] {error}")))?;
         self.run_config()
-            .build_smoother()
+            .check_smoother()
             .map_err(|error| invalid(format!("smoother: {error}")))?;
         let estimate = &self.estimate;
         if !(estimate.fov_deg > 1.0 && estimate.fov_deg < 179.0) {

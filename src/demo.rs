@@ -22,11 +22,10 @@ use crate::skeleton::Pose;
 use crate::smooth::{SmoothError, Smoother, by_name};
 
 /// Smoothers `auto` tries, in order; the first one the registry can build is used (a learned one is skipped while
-/// its model is not installed). Savitzky–Golay comes first because it is the project's default smoother: `hpstm`
-/// becomes the default only once it beats it on every evaluation the README names, with real video and other
-/// skeletons among them, not on this clip alone. On this demo (complex noise, seed 7, whole clip): noisy 54.7 mm
-/// MPJPE, Savitzky–Golay 25.7 mm, `hpstm` with the default model file 17.2 mm.
-pub const PREFERRED_SMOOTHERS: &[&str] = &["savgol", "hpstm"];
+/// its model is not installed). The learned `hpstm` comes first because it is the project's default smoother: it
+/// beats Savitzky–Golay on every evaluation the README names (other performers, other skeletons, real video; the
+/// model card's `targets`), not on this clip alone.
+pub const PREFERRED_SMOOTHERS: &[&str] = &["hpstm", "savgol"];
 
 /// What the demo did.
 #[derive(Debug, Clone, Serialize)]

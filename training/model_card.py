@@ -1,7 +1,7 @@
 """Writes the JSON model card for a finished training run (assets/models/hpstm.json).
 
 With --settings-from PREVIOUS.json the smoother's stream settings that do not depend on the network (the sections
-in STREAM_SETTINGS: the bone prior, the layout correction, the classical fallback) are carried over from the card
+in STREAM_SETTINGS: the bone prior, the layout correction, the classical fallback, the speed bank) are carried over from the card
 of the model being replaced, so a retrained file runs through the same steps. The covariance calibration and the
 input filter are not: the first must be fitted again for the new network, the second depends on how it was trained.
 """
@@ -15,7 +15,7 @@ import torch
 
 from model import JOINTS, PARENTS, WINDOW
 
-STREAM_SETTINGS = ("bone_prior", "layout_correction", "classical_fallback")
+STREAM_SETTINGS = ("bone_prior", "layout_correction", "classical_fallback", "speed_bank")
 
 
 def main():

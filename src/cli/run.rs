@@ -75,7 +75,7 @@ pub struct RunArgs {
     #[arg(long, value_enum)]
     pub calibration: Option<CalibrationChoice>,
     /// Temporal smoother before retargeting (savgol, one-euro, kalman, kalman-rts, particle, none, or the learned
-    /// hpstm: `hpstm` waits 31 frames, `hpstm-kN` N + 1); overrides the configuration (default savgol).
+    /// hpstm: `hpstm` waits 31 frames, `hpstm-kN` N + 1); overrides the configuration (default hpstm).
     #[arg(long, value_name = "NAME")]
     pub smoother: Option<String>,
     /// realtime: the arm mirrors the motion in time (lagging where the person is faster than the speed limit);

@@ -21,7 +21,7 @@ pub struct SmoothArgs {
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
     /// The smoother (savgol, one-euro, kalman, kalman-rts, particle, or the learned hpstm and its variants);
-    /// default: the configuration's `smoother` (savgol without --config). hpstm and the Kalman filters give a
+    /// default: the configuration's `smoother` (hpstm without --config). hpstm and the Kalman filters give a
     /// covariance.
     #[arg(long, value_name = "NAME")]
     smoother: Option<String>,

@@ -96,7 +96,8 @@ pub const LEAD_IN_MAX_S: f64 = 5.0;
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
     /// The temporal smoother the joints go through first, by its `smooth::by_name` name, or `none`.
-    /// Default `savgol` (Savitzky–Golay).
+    /// Default `hpstm` (the learned smoother with its card's stream steps, full look-ahead: 31 frames, about 1 s at
+    /// 30 fps); `savgol` (Savitzky–Golay, 7 frames) where the arm must follow with less delay.
     pub smoother: String,
     /// `realtime` (default) or `fit` (see [`Playback`]).
     pub playback: Playback,
@@ -114,7 +115,7 @@ pub struct RunConfig {
 impl Default for RunConfig {
     fn default() -> Self {
         RunConfig {
-            smoother: "savgol".to_string(),
+            smoother: "hpstm".to_string(),
             playback: Playback::Realtime,
             retarget: RetargetConfig::default(),
             session: SessionConfig::default(),
@@ -131,6 +132,16 @@ impl RunConfig {
             return Ok(None);
         }
         crate::smooth::by_name(&self.smoother, 0).map(Some)
+    }
+
+    /// Whether the registry knows the configured smoother's name (`none` included), without building it: a
+    /// learned smoother loads its model, which takes a while, so a configuration is checked by name and the run
+    /// builds the smoother once, before the arm moves.
+    pub fn check_smoother(&self) -> Result<(), crate::smooth::SmoothError> {
+        if self.smoother == "none" {
+            return Ok(());
+        }
+        crate::smooth::check_name(&self.smoother)
     }
 
     /// Motion seconds per run second for `motion` (already smoothed): 1 for `realtime`; for `fit`, the speed

@@ -155,19 +155,19 @@ impl Default for WristConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct UncertaintyConfig {
-    /// At or below this trace the arm moves at full speed. Default 0.008 m² (about 5.2 cm per axis): the round value
+    /// At or below this trace the arm moves at full speed. Default 0.007 m² (about 4.8 cm per axis): the round value
     /// just under 1.5 × the largest 99.9th percentile of this measure for `hpstm` with the calibrated covariance of
-    /// the default model (assets/models/hpstm-bodies.json, `covariance_calibration`) over every evaluation with
-    /// ordinary noise — Bandai test performers, raw-CMU clip and demo skeleton, profiles `complex` and `blazepose` —
-    /// which is 5.4e-3 m² (`right_arm_trace_p999_m2` of `esfp eval`, raw-CMU clip with `blazepose` noise); the margin
-    /// is for the rarer peaks of ordinary noise (the `blazepose` stream of tests/it/hpstm_uncertainty.rs reaches
-    /// 2.1e-3, and 6.2e-3 on the frames next to its occluded second), while an arm the estimator guesses (its input
-    /// jumping 10-20 cm) has a median of about 1.4e-2 over that second and slows at once. `hpstm-k2`, which sees two
-    /// frames ahead, reaches 1.8e-2 m² on the test performers (`complex` and `blazepose`) and has a 99th percentile
-    /// of 1.2e-2 on the raw-CMU clip with `blazepose` noise: with it ordinary noise slows the arm on up to a few
-    /// frames in 100.
+    /// the default model (assets/models/hpstm-bodies.json, `covariance_calibration`, with its speed bank) over every
+    /// evaluation with ordinary noise — Bandai test performers, raw-CMU clip and demo skeleton, profiles `complex`
+    /// and `blazepose` (training/results/hpstm-bank) — which is 5.0e-3 m² (`right_arm_trace_p999_m2` of `esfp
+    /// eval`, raw-CMU clip with `blazepose` noise); the margin is for the rarer peaks of ordinary noise (the
+    /// `blazepose` stream of tests/it/hpstm_uncertainty.rs reaches 1.8e-3, and 7.5e-3 on the frames next to
+    /// its occluded second), while an arm the estimator guesses (its input jumping 10-20 cm) has a median of about
+    /// 1.3e-2 over that second and slows at once. `hpstm-k2`, which sees two frames ahead, reaches 1.4e-2 m² on
+    /// the test performers (`complex` and `blazepose`) and has a 99th percentile of 9.4e-3 on the raw-CMU clip with
+    /// `blazepose` noise: with it ordinary noise slows the arm on up to a few frames in 100.
     pub slow_trace_m2: f64,
-    /// At or above this trace the arm holds; in between the speed falls linearly. Default 0.02 m² (about 8.2 cm per
+    /// At or above this trace the arm holds; in between the speed falls linearly. Default 0.0175 m² (about 7.6 cm per
     /// axis), 2.5 × the slow threshold.
     pub hold_trace_m2: f64,
 }
@@ -175,8 +175,8 @@ pub struct UncertaintyConfig {
 impl Default for UncertaintyConfig {
     fn default() -> Self {
         UncertaintyConfig {
-            slow_trace_m2: 0.008,
-            hold_trace_m2: 0.02,
+            slow_trace_m2: 0.007,
+            hold_trace_m2: 0.0175,
         }
     }
 }

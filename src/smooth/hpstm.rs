@@ -20,8 +20,9 @@
 //! A frame, once all its predictions are in, goes through these steps in this order, each switched on and set by
 //! the model card beside the file: the fusion of the predictions; the stream's own body layout put back
 //! ([`crate::filter::LayoutCorrection`], card `layout_correction`); the Savitzky–Golay pose where the model
-//! disagrees with it beyond its covariance ([`crate::filter::ModelFallback`], card `classical_fallback`); the
-//! stream's one skeleton ([`HpstmConfig::constant_bones`], card `bone_prior`); then the covariance's calibration
+//! disagrees with it beyond its covariance ([`crate::filter::ModelFallback`], card `classical_fallback`); a blend
+//! with the speed-conditioned filter bank ([`crate::smooth::speed_bank`], card `speed_bank`); the stream's one
+//! skeleton ([`HpstmConfig::constant_bones`], card `bone_prior`); then the covariance's calibration
 //! and residual term ([`RESIDUAL_FRAMES`], card `covariance_calibration`). A model without a card runs with none of
 //! them; a card that is there but unusable (not JSON, a step's section short of a number, a negative scale) stops
 //! [`Hpstm::new`] with [`HpstmError::Card`], since a smoother quietly without its calibration would also move the
@@ -41,6 +42,7 @@ use crate::filter::{
 use crate::native::NativeError;
 use crate::skeleton::{JOINT_COUNT, Pose, nearest_with_bone_lengths};
 use crate::smooth::savgol::{SavGolConfig, SavitzkyGolay};
+use crate::smooth::speed_bank::SpeedBank;
 use crate::smooth::{SmoothedFrame, Smoother};
 
 /// Frames per model window.
@@ -164,6 +166,19 @@ pub struct HpstmConfig {
     /// the card's `classical_fallback` where [`Step::FromCard`]. Needs a look-ahead of at least the
     /// Savitzky–Golay half window ([`SavGolConfig::default`]); with less it is off.
     pub fallback: Step<FallbackConfig>,
+    /// Blend the pose with the speed-conditioned filter bank ([`SpeedBank`]) before the skeleton is imposed: the
+    /// card's `speed_bank` where [`Step::FromCard`]. Needs a look-ahead of at least the bank's reach
+    /// ([`SpeedBank::reach_frames`]); with less it is off.
+    pub speed_bank: Step<SpeedBankConfig>,
+}
+
+/// Which filter bank [`HpstmConfig::speed_bank`] blends in, and how much.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpeedBankConfig {
+    /// The bank file (`training/fit_bank.py` writes it).
+    pub path: PathBuf,
+    /// Share of the bank's estimate in the blended pose, 0..=1.
+    pub weight: f64,
 }
 
 /// A step after the fusion that a model card switches on with its settings.
@@ -215,6 +230,7 @@ impl Default for HpstmConfig {
             input_median: None,
             layout_correction: Step::FromCard,
             fallback: Step::FromCard,
+            speed_bank: Step::FromCard,
         }
     }
 }
@@ -246,7 +262,7 @@ pub fn card_bone_prior_exponent(model: &Path) -> f64 {
 }
 
 /// The settings a model card gives the smoother, read once (a card holds every evaluation report, so it is large).
-struct ModelCard(Option<serde_json::Value>);
+struct ModelCard(Option<serde_json::Value>, PathBuf);
 
 /// Numbers a card may hold (each optional), all finite and non-negative where present.
 const CARD_NUMBERS: [(&str, &str); 4] = [
@@ -293,7 +309,7 @@ impl ModelCard {
         let text = match std::fs::read_to_string(&path) {
             Ok(text) => text,
             Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
-                return Ok(ModelCard(None));
+                return Ok(ModelCard(None, path));
             }
             Err(error) => return Err(problem(format!("cannot read it: {error}"))),
         };
@@ -318,6 +334,15 @@ impl ModelCard {
                 "`input_filter.median_frames` is {median}; the smoother runs a median of 3 frames or none (1)"
             )));
         }
+        let bank = &card["speed_bank"];
+        if !bank.is_null() {
+            let weight = usable_number(&bank["weight"]).filter(|w| *w <= 1.0);
+            if weight.is_none() || !bank["file"].is_string() {
+                return Err(problem(
+                    "section `speed_bank` needs a `file` name and a `weight` in 0..=1".into(),
+                ));
+            }
+        }
         let weighting = &card["bone_prior"]["weighting"];
         if !weighting.is_null() && weighting != "length_precision" {
             return Err(problem(format!(
@@ -338,13 +363,13 @@ impl ModelCard {
                 )));
             }
         }
-        Ok(ModelCard(Some(card)))
+        Ok(ModelCard(Some(card), path))
     }
 
     /// The card as [`ModelCard::load`] reads it, none where it cannot (the diagnostics' view: a smoother would not
     /// start with such a card).
     fn beside(model: &Path) -> Self {
-        Self::load(model).unwrap_or(ModelCard(None))
+        Self::load(model).unwrap_or_else(|_| ModelCard(None, model.with_extension("json")))
     }
 
     /// A finite, non-negative number at `section.key`.
@@ -405,6 +430,16 @@ impl ModelCard {
             shrink_frames,
             residual_clip_m,
             correlation_frames,
+        })
+    }
+
+    /// The bank the card names, resolved beside the card.
+    fn speed_bank(&self) -> Option<SpeedBankConfig> {
+        let section = &self.0.as_ref()?["speed_bank"];
+        let file = section["file"].as_str()?;
+        Some(SpeedBankConfig {
+            path: self.1.with_file_name(file),
+            weight: usable_number(&section["weight"])?,
         })
     }
 
@@ -521,6 +556,8 @@ pub struct Hpstm {
     reference_frames: VecDeque<SmoothedFrame>,
     /// What one push or flush of `reference` emitted (reused between calls).
     reference_out: Vec<SmoothedFrame>,
+    /// The filter bank blended into the pose, and its share.
+    speed_bank: Option<(SpeedBank, f64)>,
 }
 
 impl Hpstm {
@@ -555,6 +592,16 @@ impl Hpstm {
         let layout_correction = config
             .layout_correction
             .resolve(|| card.layout_correction());
+        let speed_bank = match config.speed_bank.clone().resolve(|| card.speed_bank()) {
+            Some(settings) => {
+                let bank = SpeedBank::load(&settings.path).map_err(|error| HpstmError::Card {
+                    path: config.model.with_extension("json"),
+                    problem: error.to_string(),
+                })?;
+                (config.lookahead_frames >= bank.reach_frames()).then_some((bank, settings))
+            }
+            None => None,
+        };
         let reference = SavitzkyGolay::new(SavGolConfig::default());
         let fallback = config
             .fallback
@@ -571,6 +618,9 @@ impl Hpstm {
                 input_median: Some(input_median),
                 layout_correction: layout_correction.map_or(Step::Off, Step::On),
                 fallback: fallback.map_or(Step::Off, Step::On),
+                speed_bank: speed_bank
+                    .as_ref()
+                    .map_or(Step::Off, |(_, settings)| Step::On(settings.clone())),
                 ..config
             },
             session,
@@ -592,6 +642,7 @@ impl Hpstm {
             reference,
             reference_frames: VecDeque::with_capacity(WINDOW + batch),
             reference_out: Vec::with_capacity(WINDOW),
+            speed_bank: speed_bank.map(|(bank, settings)| (bank, settings.weight)),
         })
     }
 
@@ -795,7 +846,7 @@ impl Hpstm {
             .copied()
     }
 
-    /// The steps between the fusion and the skeleton: the stream's layout, then the classical fallback.
+    /// The steps between the fusion and the skeleton: the stream's layout, the classical fallback, the filter bank.
     fn correct_fused(&mut self, fused: Pose, covariance: &[Matrix3<f64>; JOINT_COUNT]) -> Pose {
         let mut pose = fused;
         let input = self.input_of_emitted();
@@ -817,6 +868,18 @@ impl Hpstm {
             {
                 pose = fallback.blend(&pose, covariance, &classical.pose);
             }
+        }
+        if let Some((bank, weight)) = &self.speed_bank
+            && let Some(last) = self.last_real_frame()
+        {
+            let history_start = last + 1 - self.history.len() as u64;
+            let input = |g: i64| -> Pose {
+                let frame = (g.max(0) as u64).clamp(history_start, last);
+                let slot = usize::try_from(frame - history_start).unwrap_or(0);
+                self.history.get(slot).copied().unwrap_or(pose)
+            };
+            let banked = bank.estimate(self.next_emit as i64, input);
+            pose = std::array::from_fn(|j| pose[j] * (1.0 - weight) + banked[j] * *weight);
         }
         pose
     }
@@ -905,6 +968,9 @@ impl Smoother for Hpstm {
         if self.fallback.is_some() {
             steps.push("classical fallback".into());
         }
+        if let Step::On(bank) = &c.speed_bank {
+            steps.push(format!("speed bank (w {})", bank.weight));
+        }
         if c.constant_bones {
             let exponent = c.bone_prior_exponent.unwrap_or(0.0);
             let precision = if c.bone_prior_precision == Some(true) {
@@ -988,7 +1054,12 @@ impl Hpstm {
     fn push_filtered(&mut self, pose: &Pose, out: &mut Vec<SmoothedFrame>) {
         // A frame is emitted when the batch holding the window `lookahead` after it runs, so with batched windows
         // it can lag the newest input by a window and a batch; its raw input must still be here then.
-        if self.history.len() >= WINDOW + self.config.batch_windows {
+        // The bank reads its reach on either side of the frame being emitted.
+        let reach = self
+            .speed_bank
+            .as_ref()
+            .map_or(0, |(bank, _)| bank.reach_frames());
+        if self.history.len() >= WINDOW + self.config.batch_windows + reach {
             self.history.pop_front();
         }
         self.history.push_back(*pose);

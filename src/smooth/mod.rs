@@ -12,6 +12,7 @@ pub mod one_euro;
 pub mod particle;
 pub mod rate;
 pub mod savgol;
+pub mod speed_bank;
 
 use nalgebra::Matrix3;
 
@@ -102,6 +103,21 @@ pub const METHODS: &[&str] = &[
     "kalman-rts",
     "particle",
 ];
+
+/// Whether [`by_name`] knows `name`, without building the smoother (a learned one would load its model): the
+/// same [`SmoothError::UnknownMethod`] for a name it does not know.
+pub fn check_name(name: &str) -> Result<(), SmoothError> {
+    let classical =
+        matches!(name, "identity" | "clean" | "particle-per-joint") || METHODS.contains(&name);
+    if classical || hpstm::parse_method_name(name).is_some() {
+        Ok(())
+    } else {
+        Err(SmoothError::UnknownMethod {
+            name: name.to_string(),
+            known: format!("{}, {}", METHODS.join(", "), hpstm::METHOD_NAMES.join(", ")),
+        })
+    }
+}
 
 /// Builds a smoother by name with its default (tuned) settings. `seed` feeds randomised methods.
 ///

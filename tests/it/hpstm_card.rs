@@ -108,10 +108,11 @@ fn the_smoother_applies_the_cards_covariance_calibration() {
     }
 }
 
-/// The card's stream steps (`layout_correction`, `classical_fallback`) are what the smoother runs, and they keep
+/// The card's stream steps (`layout_correction`, `classical_fallback`, `speed_bank`) are what the smoother runs, and they keep
 /// the smoother's contract: the same values whether windows run one by one or batched, and again after a reset.
 #[test]
 fn the_cards_stream_steps_run_and_keep_stream_and_batch_alike() {
+    use esfp::smooth::Smoother;
     use esfp::smooth::hpstm::{Hpstm, HpstmConfig, Step};
     use esfp::smooth::smooth_clip;
     if std::env::var_os("ESFP_HPSTM_MODEL").is_some() {
@@ -134,6 +135,7 @@ fn the_cards_stream_steps_run_and_keep_stream_and_batch_alike() {
         if !steps {
             config.layout_correction = Step::Off;
             config.fallback = Step::Off;
+            config.speed_bank = Step::Off;
         }
         Hpstm::new(config).expect("the committed model loads")
     };
@@ -157,8 +159,18 @@ fn the_cards_stream_steps_run_and_keep_stream_and_batch_alike() {
         fallback.reference_sigma_m,
         number("classical_fallback", "reference_sigma_m")
     );
-    // Two frames of look-ahead are fewer than the Savitzky–Golay reference needs: no fallback there.
+    let Step::On(bank) = &smoother.config().speed_bank else {
+        panic!("the card's speed_bank is not on");
+    };
+    assert_eq!(bank.weight, number("speed_bank", "weight"));
+    assert!(
+        smoother.name().contains("speed bank"),
+        "{}",
+        smoother.name()
+    );
+    // Two frames of look-ahead are fewer than the Savitzky–Golay reference and the bank need: neither runs there.
     assert_eq!(build(1, 2, true).config().fallback, Step::Off);
+    assert_eq!(build(1, 2, true).config().speed_bank, Step::Off);
 
     let clean = esfp::motion::procedural::demo_clip().frames[..200].to_vec();
     let profile: esfp::noise::Profile = "blazepose".parse().unwrap();
@@ -227,8 +239,14 @@ fn a_card_the_smoother_cannot_use_stops_it_with_a_message() {
     negative["covariance_calibration"]["scale"] = serde_json::json!(-1.0);
     let mut median = card.clone();
     median["input_filter"]["median_frames"] = serde_json::json!(5);
+    let mut bank_missing = card.clone();
+    bank_missing["speed_bank"]["file"] = serde_json::json!("nowhere.bank.json");
+    let mut bank_weight = card.clone();
+    bank_weight["speed_bank"]["weight"] = serde_json::json!(2.0);
     let cases = [
         ("{ \"scale\": ".to_string(), "not valid JSON"),
+        (bank_missing.to_string(), "nowhere.bank.json"),
+        (bank_weight.to_string(), "speed_bank"),
         (without_key.to_string(), "layout_correction.horizon_frames"),
         (negative.to_string(), "covariance_calibration.scale"),
         (median.to_string(), "input_filter.median_frames"),

@@ -32,8 +32,9 @@ fn run_writes_the_summary_and_a_log_that_twin_replay_reproduces() {
     let joints = dir.path().join("reach.json");
     write_joints(&joints);
     let summary_path = dir.path().join("summary.json");
+    // The file moves only the right arm: Savitzky–Golay, as `util::arm_only_run_config` says why.
     let output = esfp()
-        .args(["run", "--joints"])
+        .args(["run", "--smoother", "savgol", "--joints"])
         .arg(&joints)
         .arg("--json")
         .arg(&summary_path)
@@ -314,7 +315,7 @@ fn ctrl_c_during_a_real_run_stops_the_arm_and_returns_home() {
     let log = dir.path().join("cut.gcode");
     let summary_path = dir.path().join("cut.json");
     let child = esfp()
-        .args(["run", "--joints"])
+        .args(["run", "--smoother", "savgol", "--joints"])
         .arg(&joints)
         .arg("--config")
         .arg(quick_config(dir.path()))

@@ -6,7 +6,7 @@ use std::sync::atomic::AtomicBool;
 use esfp::arm::link::{RecorderSink, Sink};
 use esfp::arm::session::{Clock, EndReason, Session};
 use esfp::pipeline::stream::{Hooks, MotionSource, ScriptStep, ScriptedSource};
-use esfp::pipeline::{HumanFrame, RunConfig, RunOutcome, run_source, twin_sink};
+use esfp::pipeline::{HumanFrame, RunOutcome, run_source, twin_sink};
 use esfp::skeleton::{JOINT_COUNT, joint};
 use nalgebra::Vector3;
 
@@ -49,7 +49,7 @@ fn run(
     let dir = tempfile::tempdir().unwrap();
     let log_path = dir.path().join("run.gcode");
     let log = RecorderSink::create(&log_path).unwrap();
-    let config = RunConfig::default();
+    let config = crate::util::arm_only_run_config();
     let mut session = Session::new(
         config.session.clone(),
         twin_sink().unwrap(),
@@ -88,7 +88,7 @@ fn streamed_moves_between(lines: &[(f64, String)], from_s: f64, to_s: f64) -> us
 
 #[test]
 fn a_source_that_stops_mid_run_holds_then_stops_slowly_and_goes_home() {
-    let config = RunConfig::default();
+    let config = crate::util::arm_only_run_config();
     // 3 s of motion, then the camera freezes: the next frame would only come at 30 s.
     let mut steps = frames(0.0, 3.0, true);
     steps.extend(frames(30.0, 31.0, true));
@@ -160,7 +160,7 @@ fn a_failed_source_holds_then_stops_and_says_why() {
 
 #[test]
 fn a_person_who_leaves_is_held_then_the_arm_goes_home_and_follows_again() {
-    let config = RunConfig::default();
+    let config = crate::util::arm_only_run_config();
     let mut steps = frames(0.0, 3.0, true);
     steps.extend(frames(3.0, 3.0 + config.live.lost_person_s + 2.0, false));
     let back_s = 3.0 + config.live.lost_person_s + 2.0;

@@ -54,7 +54,7 @@ fn a_run_into_the_twin_starts_streams_stops_and_logs() {
     let motion = waving_motion(4.0, 30.0);
     let outcome = run_motion(
         &motion,
-        &RunConfig::default(),
+        &crate::util::arm_only_run_config(),
         &mut session,
         &AtomicBool::new(false),
     );
@@ -127,7 +127,7 @@ fn an_interrupted_run_stops_and_goes_home() {
     );
     let outcome = run_motion(
         &waving_motion(2.0, 30.0),
-        &RunConfig::default(),
+        &crate::util::arm_only_run_config(),
         &mut session,
         &AtomicBool::new(true),
     );
@@ -181,7 +181,7 @@ fn a_firmware_failure_mid_stream_ends_the_run_with_a_stop() {
     );
     let outcome = run_motion(
         &waving_motion(3.0, 30.0),
-        &RunConfig::default(),
+        &crate::util::arm_only_run_config(),
         &mut session,
         &AtomicBool::new(false),
     );

@@ -123,7 +123,7 @@ fn first_streamed_move(lines: &[String]) -> usize {
 /// default 40 Hz the arm is at times a tick behind, and which target a late answer lets through (the others are
 /// superseded) then depends on how wall time falls between the pipeline's ticks.
 fn equivalence_config() -> RunConfig {
-    let mut config = RunConfig::default();
+    let mut config = crate::util::arm_only_run_config();
     config.retarget.command_rate_hz = 30.0;
     config
 }
@@ -300,7 +300,7 @@ fn closing_the_pseudo_terminal_mid_run_ends_cleanly_with_a_message() {
     let started = Instant::now();
     let outcome = run_motion(
         &motion,
-        &RunConfig::default(),
+        &crate::util::arm_only_run_config(),
         &mut session,
         &AtomicBool::new(false),
     );
@@ -348,7 +348,7 @@ fn a_device_that_is_not_a_uarm_is_named_and_refused() {
     );
     let outcome = run_motion(
         &sweep(1.0),
-        &RunConfig::default(),
+        &crate::util::arm_only_run_config(),
         &mut session,
         &AtomicBool::new(false),
     );

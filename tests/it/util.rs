@@ -102,3 +102,14 @@ pub fn demo_joints(path: &Path, seconds: f64, person: bool) {
             .map(|pose| person.then_some(pose)),
     );
 }
+
+/// The run configuration of tests whose synthetic motions move only the right arm, every other joint at the
+/// origin: the default smoother, the learned one, rightly finds such a body implausible and holds the arm on
+/// nearly every tick, while these tests are about the stream, the twin and the port, not the smoother; they run
+/// Savitzky–Golay.
+pub fn arm_only_run_config() -> esfp::pipeline::RunConfig {
+    esfp::pipeline::RunConfig {
+        smoother: "savgol".to_string(),
+        ..esfp::pipeline::RunConfig::default()
+    }
+}

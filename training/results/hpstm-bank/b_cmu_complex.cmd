@@ -1,0 +1,1 @@
+ESFP_HPSTM_BATCH=32 ESFP_HPSTM_MODEL=hpstm-bodies.onnx esfp eval --clips ../shared/data/mocap/cmu/cmu_01_01_raw31.bvh --profile complex --methods clean,noisy,savgol,one-euro,kalman-rts,hpstm,hpstm-uniform,hpstm-k2 --threads 2 --json b_cmu_complex.json

@@ -1,0 +1,1 @@
+ESFP_HPSTM_BATCH=32 ESFP_HPSTM_MODEL=hpstm-bodies.onnx esfp eval --joints joints/dme_treadmill_27_Tennage_Hooligan.json joints/dme_treadmill_32_SCUBA_Diver.json joints/dme_treadmill_95_Collapsing.json joints/hybrik_taiji.json --methods noisy,savgol,one-euro,kalman-rts,hpstm,hpstm-k2 --threads 2 --json c_video.json
