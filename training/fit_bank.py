@@ -10,11 +10,12 @@ axis; the smoother blends the two bands nearest a speed linearly (`src/smooth/sp
 filters from one frame to the next made steps that the acceleration error showed. The filters see the input after
 the smoother's median of three, as the model does, under the noise profiles given, in turn per chunk of 50 segments
 (the card's bank: `complex` and `blazepose`, so that it serves the estimator's correlated noise and jittery input
-alike). Measured choices (with the card's blend, on the raw-CMU clip with `blazepose` noise over four noise draws,
-the first 20000 frames of the test performers and the real videos): one speed per joint (the norm of its velocity)
-instead of one per axis gave 0.85-0.88x savgol on the raw-CMU draws against 0.79-0.86x; a bank fitted on `blazepose`
-noise alone raised the test performers' acceleration error with `complex` noise by 40 % over the model's own, the
-mixed one by 16 %; hard bands instead of the blend by 30 % more.
+alike). Measured choices (with the model's own outputs and the bank in Python, on the raw-CMU clip with `blazepose`
+noise over four noise draws, the first 20000 frames of the test performers and the real videos): one speed per
+joint (the norm of its velocity) instead of one per axis gave 0.85-0.88x savgol on the raw-CMU draws against
+0.81-0.86x (both fitted on `blazepose` alone, bands switched, weight 0.45); at weight 0.6 a bank fitted on `blazepose`
+alone raised the test performers' acceleration error with `complex` noise by 42 % over the model's own, the mixed
+one by 8 % (with bands switched instead of blended: 58 % and 24 %).
 
 Why: a filter fitted on one clip's own truth reaches 0.83x Savitzky-Golay's MPJPE on the raw-CMU clip with
 `blazepose` noise where one filter per joint fitted on the training split reaches 0.93x
