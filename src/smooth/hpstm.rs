@@ -706,19 +706,25 @@ impl Hpstm {
     /// Appends the window ending at (possibly virtual) frame `end` to the queue, repeating the first / last real
     /// frame outside the stream.
     fn queue_window(&mut self, end: u64) {
-        let Some(last) = self.last_real_frame() else {
+        if self.last_real_frame().is_none() {
             return;
-        };
-        let history_start = last + 1 - self.history.len() as u64;
+        }
         for offset in 0..WINDOW as u64 {
             let frame = (end + offset).saturating_sub(FULL_LOOKAHEAD as u64);
-            let frame = frame.clamp(history_start, last);
-            let slot = usize::try_from(frame - history_start).unwrap_or(0);
-            if let Some(pose) = self.history.get(slot) {
-                push_pose(&mut self.input, pose);
+            if let Some(pose) = self.input_at(frame) {
+                push_pose(&mut self.input, &pose);
             }
         }
         self.queued_ends.push(end);
+    }
+
+    /// The model input of `frame`, the oldest kept or the newest real frame where `frame` lies outside them (the
+    /// stream's first and last frame repeat beyond its ends); none before the first push.
+    fn input_at(&self, frame: u64) -> Option<Pose> {
+        let last = self.last_real_frame()?;
+        let history_start = last + 1 - self.history.len() as u64;
+        let slot = usize::try_from(frame.clamp(history_start, last) - history_start).ok()?;
+        self.history.get(slot).copied()
     }
 
     fn run_queue(&mut self, out: &mut Vec<SmoothedFrame>) {
@@ -869,15 +875,8 @@ impl Hpstm {
                 pose = fallback.blend(&pose, covariance, &classical.pose);
             }
         }
-        if let Some((bank, weight)) = &self.speed_bank
-            && let Some(last) = self.last_real_frame()
-        {
-            let history_start = last + 1 - self.history.len() as u64;
-            let input = |g: i64| -> Pose {
-                let frame = (g.max(0) as u64).clamp(history_start, last);
-                let slot = usize::try_from(frame - history_start).unwrap_or(0);
-                self.history.get(slot).copied().unwrap_or(pose)
-            };
+        if let Some((bank, weight)) = &self.speed_bank {
+            let input = |g: i64| self.input_at(g.max(0) as u64).unwrap_or(pose);
             let banked = bank.estimate(self.next_emit as i64, input);
             pose = std::array::from_fn(|j| pose[j] * (1.0 - weight) + banked[j] * *weight);
         }

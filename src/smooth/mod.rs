@@ -104,18 +104,20 @@ pub const METHODS: &[&str] = &[
     "particle",
 ];
 
-/// Whether [`by_name`] knows `name`, without building the smoother (a learned one would load its model): the
-/// same [`SmoothError::UnknownMethod`] for a name it does not know.
+/// Whether [`by_name`] knows `name`, without building a learned smoother (it would load its model; the classical
+/// ones cost nothing to build): the same [`SmoothError::UnknownMethod`] for a name it does not know.
 pub fn check_name(name: &str) -> Result<(), SmoothError> {
-    let classical =
-        matches!(name, "identity" | "clean" | "particle-per-joint") || METHODS.contains(&name);
-    if classical || hpstm::parse_method_name(name).is_some() {
+    if classical(name, 0).is_some() || hpstm::parse_method_name(name).is_some() {
         Ok(())
     } else {
-        Err(SmoothError::UnknownMethod {
-            name: name.to_string(),
-            known: format!("{}, {}", METHODS.join(", "), hpstm::METHOD_NAMES.join(", ")),
-        })
+        Err(unknown(name))
+    }
+}
+
+fn unknown(name: &str) -> SmoothError {
+    SmoothError::UnknownMethod {
+        name: name.to_string(),
+        known: format!("{}, {}", METHODS.join(", "), hpstm::METHOD_NAMES.join(", ")),
     }
 }
 
@@ -124,44 +126,41 @@ pub fn check_name(name: &str) -> Result<(), SmoothError> {
 /// `noisy` passes its input through unchanged (the benchmark's baseline; `clean` is the same pass-through fed
 /// the ground truth). Learned methods register here too.
 pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn Smoother>, SmoothError> {
-    match name {
-        "noisy" | "identity" | "clean" => Ok(Box::new(Identity::default())),
-        "savgol" => Ok(Box::new(savgol::SavitzkyGolay::new(
-            savgol::SavGolConfig::default(),
-        ))),
-        "one-euro" => Ok(Box::new(one_euro::OneEuro::new(
-            one_euro::OneEuroConfig::default(),
-        ))),
-        "kalman" => Ok(Box::new(kalman::Kalman::causal(
-            kalman::KalmanConfig::default(),
-        ))),
-        "kalman-rts" => Ok(Box::new(kalman::Kalman::rts(
-            kalman::KalmanConfig::default(),
-        ))),
-        "particle" => Ok(Box::new(particle::ParticleFilter::new(
+    if let Some(smoother) = classical(name, seed) {
+        return Ok(smoother);
+    }
+    match hpstm::Hpstm::from_method_name(name, hpstm::registry_batch_windows()) {
+        Some(built) => built
+            .map(|smoother| Box::new(smoother) as Box<dyn Smoother>)
+            .map_err(|source| SmoothError::Learned {
+                name: name.to_string(),
+                source,
+            }),
+        None => Err(unknown(name)),
+    }
+}
+
+/// The classical smoother `name` asks for, none for any other name.
+fn classical(name: &str, seed: u64) -> Option<Box<dyn Smoother>> {
+    Some(match name {
+        "noisy" | "identity" | "clean" => Box::new(Identity::default()),
+        "savgol" => Box::new(savgol::SavitzkyGolay::new(savgol::SavGolConfig::default())),
+        "one-euro" => Box::new(one_euro::OneEuro::new(one_euro::OneEuroConfig::default())),
+        "kalman" => Box::new(kalman::Kalman::causal(kalman::KalmanConfig::default())),
+        "kalman-rts" => Box::new(kalman::Kalman::rts(kalman::KalmanConfig::default())),
+        "particle" => Box::new(particle::ParticleFilter::new(
             particle::ParticleConfig::default(),
             seed,
-        ))),
-        "particle-per-joint" => Ok(Box::new(particle::ParticleFilter::new(
+        )),
+        "particle-per-joint" => Box::new(particle::ParticleFilter::new(
             particle::ParticleConfig {
                 per_joint: true,
                 ..particle::ParticleConfig::default()
             },
             seed,
-        ))),
-        other => match hpstm::Hpstm::from_method_name(other, hpstm::registry_batch_windows()) {
-            Some(built) => built
-                .map(|smoother| Box::new(smoother) as Box<dyn Smoother>)
-                .map_err(|source| SmoothError::Learned {
-                    name: other.to_string(),
-                    source,
-                }),
-            None => Err(SmoothError::UnknownMethod {
-                name: other.to_string(),
-                known: format!("{}, {}", METHODS.join(", "), hpstm::METHOD_NAMES.join(", ")),
-            }),
-        },
-    }
+        )),
+        _ => return None,
+    })
 }
 
 /// Runs a whole clip through a smoother from a fresh state and returns one frame per input, in order.
